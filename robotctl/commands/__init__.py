@@ -1,0 +1,1 @@
+"""One module per ``robotctl`` subcommand; see :mod:`robotctl.cli` for what each provides."""

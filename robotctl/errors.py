@@ -1,0 +1,53 @@
+"""The exception tree shared by every layer.
+
+This module is a leaf: it imports nothing from the project, so ``drivers`` and ``sim_backend``
+may use it without depending on the controller.
+
+::
+
+    RobotctlError
+    ├── ConfigError(ValueError)          malformed configuration or command-line value
+    ├── CalibrationError(ValueError)     unusable colour samples or classifier file
+    ├── CheckpointError                  missing or corrupt learner checkpoint
+    └── DriverError                      anything on a robot link
+        ├── DriverNotFound(LookupError)  bus, service, node or device missing
+        ├── DriverTimeout(TimeoutError)  no (valid) reply in time
+        ├── DriverProtocolError          a reply that does not parse
+        └── DriverDisconnected           the link went away while in use
+"""
+
+
+class RobotctlError(Exception):
+    """Root of every error robotctl raises on purpose."""
+
+
+class ConfigError(RobotctlError, ValueError):
+    """A configuration file, URL or option value is malformed; the message names where."""
+
+
+class CalibrationError(RobotctlError, ValueError):
+    """Colour samples or a saved classifier cannot be used."""
+
+
+class CheckpointError(RobotctlError):
+    """A learner checkpoint is missing, corrupt or of another kind."""
+
+
+class DriverError(RobotctlError):
+    """A robot link failed; the message names the link and what happened."""
+
+
+class DriverNotFound(DriverError, LookupError):
+    """The bus, service, node or device to open does not exist."""
+
+
+class DriverTimeout(DriverError, TimeoutError):
+    """The robot did not answer (validly) in time."""
+
+
+class DriverProtocolError(DriverError):
+    """The robot answered something that does not parse."""
+
+
+class DriverDisconnected(DriverError):
+    """The link was lost while in use (unplugged device, medulla gone)."""
