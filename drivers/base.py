@@ -71,9 +71,10 @@ class Frame:
 
     def __post_init__(self) -> None:
         d = self.data
-        if d.dtype != np.uint8 or d.ndim != 2 or d.shape[0] % 3 or d.shape[1] % 2:
+        if d.dtype != np.uint8 or d.ndim != 2 or d.shape[0] % 6 or d.shape[1] % 2:
             raise ValueError(
-                f"an I420 frame is a (H*3/2, W) uint8 array with even W, got {d.dtype} {d.shape}"
+                f"an I420 frame is a (H*3/2, W) uint8 array with H a multiple of 4 and even W, "
+                f"got {d.dtype} {d.shape}"
             )
 
     @property
@@ -119,7 +120,7 @@ def check_wheel(name: str, value: float) -> float:
 
 
 class Driver(ABC):
-    """A robot link: normalised wheel commands in, :class:`Sensors` out. See the module docstring."""
+    """A robot link: normalised wheel commands in, :class:`Sensors` out (see the module doc)."""
 
     def __init__(self, url: str) -> None:
         self.url = url
@@ -212,7 +213,12 @@ class DriverURL:
         return self.params.pop(key, default)
 
     def take_int(
-        self, key: str, default: int, *, lo: int | None = None, hi: int | None = None,
+        self,
+        key: str,
+        default: int,
+        *,
+        lo: int | None = None,
+        hi: int | None = None,
         allowed: tuple[int, ...] | None = None,
     ) -> int:
         raw = self.params.pop(key, None)
@@ -221,13 +227,17 @@ class DriverURL:
         try:
             value = int(raw)
         except ValueError:
-            raise ConfigError(f"driver URL {self.text!r}: {key} must be an integer, got {raw!r}")
+            raise ConfigError(
+                f"driver URL {self.text!r}: {key} must be an integer, got {raw!r}"
+            ) from None
         if allowed is not None and value not in allowed:
             raise ConfigError(
                 f"driver URL {self.text!r}: {key} must be one of {allowed}, got {value}"
             )
         if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise ConfigError(f"driver URL {self.text!r}: {key} must be in [{lo}, {hi}], got {value}")
+            raise ConfigError(
+                f"driver URL {self.text!r}: {key} must be in [{lo}, {hi}], got {value}"
+            )
         return value
 
     def take_float(self, key: str, default: float, *, lo: float, hi: float) -> float:
@@ -237,9 +247,13 @@ class DriverURL:
         try:
             value = float(raw)
         except ValueError:
-            raise ConfigError(f"driver URL {self.text!r}: {key} must be a number, got {raw!r}")
+            raise ConfigError(
+                f"driver URL {self.text!r}: {key} must be a number, got {raw!r}"
+            ) from None
         if not lo <= value <= hi:
-            raise ConfigError(f"driver URL {self.text!r}: {key} must be in [{lo}, {hi}], got {value}")
+            raise ConfigError(
+                f"driver URL {self.text!r}: {key} must be in [{lo}, {hi}], got {value}"
+            )
         return value
 
     def finish(self) -> None:

@@ -47,7 +47,7 @@ def load_npz(path: Path, kind: str | None = None) -> tuple[str, dict[str, np.nda
         found, meta = header["kind"], header["meta"]
     except FileNotFoundError:
         raise CheckpointError(f"{path}: no such checkpoint") from None
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as e:
+    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile) as e:
         raise CheckpointError(f"{path}: not a robotctl checkpoint or corrupt ({e})") from e
     if kind is not None and found != kind:
         raise CheckpointError(f"{path}: checkpoint holds a {found!r}, expected {kind!r}")

@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="robotctl",
         description="On-board reinforcement-learning controller for small mobile robots.",
-        epilog="example: robotctl sim --task centre --learner wirefit --episodes 30 --out runs/demo",
+        epilog="example: robotctl sim --task centre --learner wirefit --out runs/demo",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -58,7 +58,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(levelname)s %(name)s: %(message)s",
     )
-    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    # Ctrl-C and SIGTERM both unwind through every finally; SIGINT is reset because a shell may
+    # have started us with it ignored (a background job).
+    previous = signal.signal(signal.SIGTERM, _on_sigterm), signal.getsignal(signal.SIGINT)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return args._run(args)
     except RobotctlError as e:
@@ -69,7 +72,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"robotctl {args.command}: {why}; motors stopped", file=sys.stderr)
         return 130 if why == "interrupted" else 143
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGTERM, previous[0])
+        signal.signal(signal.SIGINT, previous[1])
 
 
 if __name__ == "__main__":

@@ -1,0 +1,44 @@
+"""``robotctl drive``: hold a wheel command for a few seconds, then stop."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from drivers.base import check_wheel, open_driver
+from robotctl.clock import clock_for
+from robotctl.errors import ConfigError
+
+HELP = "drive the wheels at fixed normalised speeds for a few seconds, then stop"
+EXAMPLE = ("robotctl drive --driver 'khepera+serial:///dev/ttyUSB0?baud=38400' "
+           "--left 0.3 --right 0.3 --seconds 2")
+RESEND_S = 0.2  # the command is re-sent this often while it is held
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--driver", required=True, metavar="URL",
+                   help="robot link, e.g. khepera+serial:///dev/ttyUSB0?baud=38400 or sim://centre")
+    p.add_argument("--left", type=float, required=True, help="left wheel speed in [-1, 1]")
+    p.add_argument("--right", type=float, required=True, help="right wheel speed in [-1, 1]")
+    p.add_argument("--seconds", type=float, required=True, help="how long to hold the command, s")
+
+
+def run(args: argparse.Namespace) -> int:
+    # every value is checked before the link is opened: a bad one never moves the robot
+    try:
+        left, right = check_wheel("--left", args.left), check_wheel("--right", args.right)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    if not math.isfinite(args.seconds) or args.seconds <= 0:
+        raise ConfigError(f"--seconds must be a positive number of seconds, got {args.seconds}")
+    with open_driver(args.driver) as driver:  # close() stops the motors on every way out
+        clock = clock_for(driver)
+        driver.set_wheels(left, right)
+        end = clock.now() + args.seconds
+        while (remaining := end - clock.now()) > 0:
+            clock.sleep(min(RESEND_S, remaining))
+            if end - clock.now() > 0:
+                driver.set_wheels(left, right)
+        driver.stop()
+    print(f"drove left {left:+.2f} right {right:+.2f} for {args.seconds:g} s; stopped")
+    return 0

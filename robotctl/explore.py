@@ -1,0 +1,119 @@
+"""Exploration: how the controller turns a policy's greedy action into the action it executes.
+
+Modes:
+
+* ``"epsilon"``: with probability ``epsilon`` a random action, otherwise the greedy one.
+* ``"adaptive"`` (seed eq. 28, for wire-fitting policies): a random action with probability
+  ``p = exp(-S / temperature)``, where ``S`` is the spread of the wires: the mean Euclidean
+  distance of the other wires' actions to the best wire's action. Eq. 28 sums the distances, so
+  its ``T`` would have to grow with the number of wires; the mean keeps ``temperature`` independent
+  of ``n``. The printed eq. 28 has no minus sign; with it ``p`` falls as the wires spread, which is
+  what the seed describes. With one wire ``S = 0`` and every action is random.
+* ``"none"``: always greedy.
+
+A random action is Gaussian around the greedy action (``sigma`` per component, clipped to
+[-1, 1]), or uniform over [-1, 1]^d when ``sigma`` is 0. Every call to :meth:`Explorer.choose`
+draws from the caller's generator the same way whatever the outcome (one uniform, and one action
+draw when random), so a seeded run replays exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robotctl.errors import ConfigError
+from robotctl.learners.base import Policy
+
+EXPLORE_MODES = ("epsilon", "adaptive", "none")
+
+
+@dataclass(frozen=True)
+class ExploreConfig:
+    """How to explore (defaults tuned with wire fitting on the centre-task twin)."""
+
+    mode: str = "epsilon"
+    """"epsilon", "adaptive" (wire spread, wire-fitting only) or "none"."""
+    epsilon: float = 0.5
+    """Probability of a random action in "epsilon" mode, in [0, 1]."""
+    sigma: float = 0.2
+    """Standard deviation of a random action around the greedy one, per component in action
+    units; 0 draws random actions uniformly over [-1, 1]^d instead."""
+    temperature: float = 1.5
+    """``T`` of the adaptive rule p = exp(-S / T), > 0, in action units like the spread S."""
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("mode", self.mode in EXPLORE_MODES, f"one of {EXPLORE_MODES}"),
+            ("epsilon", 0 <= self.epsilon <= 1, "in [0, 1]"),
+            ("sigma", self.sigma >= 0, ">= 0"),
+            ("temperature", self.temperature > 0, "> 0"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                got = getattr(self, name)
+                raise ConfigError(f"explore.{name}: expected {expected}, got {got!r}")
+
+
+def wire_spread(u: np.ndarray, q: np.ndarray) -> float:
+    """Mean Euclidean distance of the wire actions ``u`` (n, d) to the best wire's; 0 if n = 1."""
+    if len(q) < 2:
+        return 0.0
+    best = int(np.argmax(q))
+    dist = np.linalg.norm(u - u[best], axis=1)
+    return float(dist.sum() / (len(q) - 1))
+
+
+class Explorer:
+    """Chooses the executed action from a policy; see the module docstring for the modes."""
+
+    def __init__(self, config: ExploreConfig) -> None:
+        self.config = config
+
+    def choose(
+        self, policy: Policy, state: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, float]:
+        """The action to execute in ``state`` and the probability ``p`` that it was random.
+
+        Returns:
+            ``(action, p)``: ``action`` shape (action_dim,) in [-1, 1]; ``p`` in [0, 1].
+
+        Raises:
+            ConfigError: "adaptive" mode with a policy that has no wires.
+        """
+        cfg = self.config
+        if cfg.mode == "none":
+            return np.array(policy.greedy(state), dtype=float), 0.0
+        if cfg.mode == "epsilon":
+            greedy, p = np.asarray(policy.greedy(state), dtype=float), cfg.epsilon
+        else:
+            wires = getattr(policy, "wires", None)
+            if wires is None:
+                raise ConfigError(f"explore.mode: 'adaptive' needs a wire-fitting policy, got a "
+                                  f"{type(policy).__name__}")
+            u, q = wires(state)
+            greedy = np.asarray(u[np.argmax(q)], dtype=float)
+            p = float(np.exp(-wire_spread(u, q) / cfg.temperature))
+        if rng.random() >= p:
+            return greedy.copy(), p
+        if cfg.sigma == 0:
+            return rng.uniform(-1.0, 1.0, greedy.shape), p
+        return np.clip(greedy + cfg.sigma * rng.standard_normal(greedy.shape), -1.0, 1.0), p
+
+
+def make_explorer(config: ExploreConfig | None = None, *, learner: str | None = None) -> Explorer:
+    """An explorer for ``config`` (``None``: the defaults).
+
+    Args:
+        config: the exploration settings.
+        learner: the learner's name, if known: "adaptive" with anything but "wirefit" is then
+            rejected here, at start-up, instead of at the first :meth:`Explorer.choose`.
+
+    Raises:
+        ConfigError: "adaptive" mode with a learner that has no wires.
+    """
+    config = config if config is not None else ExploreConfig()
+    if config.mode == "adaptive" and learner is not None and learner != "wirefit":
+        raise ConfigError(f"explore.mode: 'adaptive' needs the wirefit learner, got {learner!r}")
+    return Explorer(config)

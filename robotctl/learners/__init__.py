@@ -1,0 +1,73 @@
+"""The learners by name, and checkpoints that remember which one they hold.
+
+>>> learner = make_learner("wirefit", state_dim=2, action_dim=2, seed=0)
+>>> policy = learner.snapshot()
+>>> policy.greedy([0.5, 0.5]).shape
+(2,)
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from robotctl.checkpoint import load_npz
+from robotctl.errors import CheckpointError, ConfigError
+from robotctl.learners.base import Experience, Learner, Policy, WirePolicy
+from robotctl.learners.table import RasterConfig, RasterLearner
+from robotctl.learners.uniform import UniformLearner
+from robotctl.learners.wirefit import WireFitConfig, WireFitLearner
+
+__all__ = [
+    "LEARNERS", "Experience", "Learner", "Policy", "RasterConfig", "WireFitConfig", "WirePolicy",
+    "load_checkpoint", "make_learner",
+]
+
+LEARNERS = ("wirefit", "raster", "random")
+
+_CONFIGS = {"wirefit": WireFitConfig, "raster": RasterConfig, "random": type(None)}
+
+
+def make_learner(
+    name: str, state_dim: int, action_dim: int,
+    config: WireFitConfig | RasterConfig | None = None, seed: int = 0,
+) -> Learner:
+    """A fresh learner of kind ``name`` (one of :data:`LEARNERS`).
+
+    Args:
+        name: "wirefit", "raster" or "random".
+        state_dim: length of a state vector.
+        action_dim: length of an action vector (components in [-1, 1]).
+        config: the learner's config dataclass, or ``None`` for its tuned defaults ("random"
+            takes none).
+        seed: seeds all of the learner's randomness; same seed, same results.
+
+    Raises:
+        ConfigError: unknown name, or a config of another learner.
+    """
+    if name not in LEARNERS:
+        raise ConfigError(f"learner: unknown {name!r}, expected one of {', '.join(LEARNERS)}")
+    if config is not None and not isinstance(config, _CONFIGS[name]):
+        raise ConfigError(f"learner {name!r}: got a {type(config).__name__}, expected "
+                          f"{_CONFIGS[name].__name__ if name != 'random' else 'no config'}")
+    if name == "wirefit":
+        return WireFitLearner(state_dim, action_dim, config, seed)
+    if name == "raster":
+        return RasterLearner(state_dim, action_dim, config, seed)
+    return UniformLearner(state_dim, action_dim, seed)
+
+
+def load_checkpoint(path: Path) -> Learner:
+    """The learner saved at ``path`` by ``Learner.save``, of the kind its header names.
+
+    Raises:
+        CheckpointError: missing, corrupt or unknown-kind file (the message names ``path``).
+    """
+    try:
+        kind, arrays, meta = load_npz(path)
+    except (EOFError, TypeError) as e:  # empty file, bare .npy, non-dict header: load_npz
+        # lets these through (reported to the lead); they are corrupt checkpoints all the same
+        raise CheckpointError(f"{path}: not a robotctl checkpoint or corrupt ({e})") from e
+    classes = {"wirefit": WireFitLearner, "raster": RasterLearner, "random": UniformLearner}
+    if kind not in classes:
+        raise CheckpointError(f"{path}: checkpoint holds a {kind!r}, not a learner")
+    return classes[kind].restore(arrays, meta, str(path))

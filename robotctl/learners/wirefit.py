@@ -1,0 +1,386 @@
+"""Wire fitting (Gaskett, Wettergreen & Zelinsky 1999): Q-learning with continuous actions.
+
+An MLP maps the state ``x`` to ``n`` wires, each an action ``u_i`` in [-1, 1]^action_dim (tanh
+outputs) and a value ``q_i``. The value of any action ``u`` is interpolated (seed eqs. 15-18)::
+
+    Q(x, u) = wsum / norm,   wsum = sum_i q_i / dist_i,   norm = sum_i 1 / dist_i
+    dist_i  = ||u - u_i||^2 + c (q_max - q_i) + eps
+
+so ``max_u Q(x, u) = max_i q_i``, reached at the best wire's action: Q-learning needs no search.
+A sample is learned by minimising ``1/2 (Q(x, u) - Q_t)^2`` by back-propagation through the
+interpolator (eqs. 20-22) into the network, one update per sample, with momentum (eq. 14).
+
+Eq. 21 treats ``q_max`` as a constant and is wrong for the best wire (the seed's caveat).
+``qmax_grad="exact"`` adds the missing term (every ``dist_i`` depends on ``q_max``), which matches
+finite differences; ``"skip"`` is the seed's fix: no gradient for the best wire's ``q``.
+
+Targets: ``target="q"`` uses ``Q_t = r + gamma max_i q_i(x')``. ``target="advantage"`` is advantage
+learning (Harmon & Baird, as Gaskett uses it, time step 1) with the wires holding A(x, u)::
+
+    A_t = V(x) + (r + gamma V(x') - V(x)) / k,    V(x) = max_i q_i(x),   k = advantage_k
+
+``k = 1`` gives Q-learning back. Terminal transitions do not bootstrap (``V(x') = 0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from robotctl.checkpoint import save_npz
+from robotctl.errors import CheckpointError, ConfigError
+from robotctl.learners.base import Experience, Learner
+from robotctl.learners.replay import REPLAY_MODES, ReplayBuffer
+
+QMAX_GRADS = ("exact", "skip")
+TARGETS = ("q", "advantage")
+
+# Output weights start this much smaller than Glorot, so every state starts with the spread
+# wire layout of the output biases (field notes: wires spread over the action space mattered).
+_OUT_INIT_SCALE = 0.1
+
+
+@dataclass(frozen=True)
+class WireFitConfig:
+    """Hyper-parameters of the wire-fitting learner (defaults tuned on the centre-task twin)."""
+
+    hidden: tuple[int, ...] = (32, 32)
+    """Widths of the hidden tanh layers of the MLP."""
+    n_wires: int = 8
+    """Number of wires (action, value) the network outputs per state."""
+    lr: float = 0.02
+    """Learning rate of the incremental back-propagation (per sample)."""
+    momentum: float = 0.9
+    """Momentum of the weight updates (eq. 14), in [0, 1)."""
+    gamma: float = 0.9
+    """Discount factor, in [0, 1]."""
+    smoothing: float = 0.01
+    """Smoothing constant ``c`` of the interpolation (eq. 18), >= 0."""
+    eps: float = 1e-3
+    """``eps`` of eq. 18 (> 0): keeps ``dist_i`` positive; larger values smooth Q."""
+    qmax_grad: str = "exact"
+    """Gradient for the best wire's value: "exact" (matches finite differences) or "skip"."""
+    target: str = "q"
+    """Learning target: "q" (Q-learning) or "advantage" (advantage learning, see module doc)."""
+    advantage_k: float = 0.5
+    """Advantage scale ``k`` in (0, 1] for ``target="advantage"`` (1 is Q-learning)."""
+    replay: int = 32
+    """Past transitions re-presented after each new one (persistent excitation); 0 turns it off."""
+    replay_mode: str = "random"
+    """Which past transitions: "random" (uniform, with replacement) or "recent" (the latest)."""
+    replay_capacity: int = 10_000
+    """Transitions the replay buffer keeps (oldest dropped first)."""
+    batch_size: int = 1
+    """Transitions per gradient step: the new one and its replays are presented in order, in
+    chunks of this many with their gradients summed. 1 is the seed's one update per sample."""
+    wire_spread: float = 0.8
+    """Initial wire actions fill [-wire_spread, wire_spread]^action_dim (a maximin Latin
+    hypercube), in (0, 1)."""
+    q_init: float = 0.0
+    """Initial wire values (the output biases), in reward units."""
+    state_low: tuple[float, ...] = (0.0,)
+    """Lower state bound per dimension (or one value for all); the network sees states mapped
+    from [state_low, state_high] to [-1, 1]."""
+    state_high: tuple[float, ...] = (1.0,)
+    """Upper state bound per dimension (or one value for all)."""
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("hidden", len(self.hidden) > 0 and all(h >= 1 for h in self.hidden), "widths >= 1"),
+            ("n_wires", self.n_wires >= 1, ">= 1"),
+            ("lr", self.lr > 0, "> 0"),
+            ("momentum", 0 <= self.momentum < 1, "in [0, 1)"),
+            ("gamma", 0 <= self.gamma <= 1, "in [0, 1]"),
+            ("smoothing", self.smoothing >= 0, ">= 0"),
+            ("eps", self.eps > 0, "> 0"),
+            ("qmax_grad", self.qmax_grad in QMAX_GRADS, f"one of {QMAX_GRADS}"),
+            ("target", self.target in TARGETS, f"one of {TARGETS}"),
+            ("advantage_k", 0 < self.advantage_k <= 1, "in (0, 1]"),
+            ("replay", self.replay >= 0, ">= 0"),
+            ("replay_mode", self.replay_mode in REPLAY_MODES, f"one of {REPLAY_MODES}"),
+            ("replay_capacity", self.replay_capacity >= 1, ">= 1"),
+            ("batch_size", self.batch_size >= 1, ">= 1"),
+            ("wire_spread", 0 < self.wire_spread < 1, "in (0, 1)"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                got = getattr(self, name)
+                raise ConfigError(f"wirefit.{name}: expected {expected}, got {got!r}")
+
+
+def _bounds(low: tuple[float, ...], high: tuple[float, ...], dim: int) -> tuple[np.ndarray, ...]:
+    """Per-dimension state bounds from one value or ``dim`` values each."""
+    arrays = []
+    for name, values in (("state_low", low), ("state_high", high)):
+        if len(values) not in (1, dim):
+            raise ConfigError(f"wirefit.{name}: expected 1 or {dim} values, got {len(values)}")
+        arrays.append(np.broadcast_to(np.asarray(values, dtype=float), (dim,)).copy())
+    if np.any(arrays[1] <= arrays[0]):
+        raise ConfigError(f"wirefit.state_high: must exceed state_low, got {low} and {high}")
+    return arrays[0], arrays[1]
+
+
+def wire_q(u: np.ndarray, q: np.ndarray, actions: np.ndarray, c: float, eps: float) -> np.ndarray:
+    """Interpolated Q (eqs. 15-18). ``u`` (..., n, d), ``q`` (..., n), ``actions`` (..., d)."""
+    w = 1.0 / _dist(u, q, actions, c, eps)[1]
+    return (w * q).sum(-1) / w.sum(-1)
+
+
+def wire_q_grad(
+    u: np.ndarray, q: np.ndarray, actions: np.ndarray, c: float, eps: float, qmax_grad: str
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Interpolated Q and its gradients wrt every ``q_k`` and ``u_k`` (eqs. 21-22).
+
+    Shapes as :func:`wire_q`; returns ``Q`` (...), ``dQ/dq`` (..., n), ``dQ/du`` (..., n, d).
+    ``qmax_grad``: "exact" adds the dependence of every ``dist_i`` on ``q_max`` to the best
+    wire's gradient; "skip" sets the best wire's ``dQ/dq`` to zero.
+    """
+    diff, dist = _dist(u, q, actions, c, eps)
+    w = 1.0 / dist
+    norm = w.sum(-1, keepdims=True)
+    value = (w * q).sum(-1, keepdims=True) / norm
+    g_dist = (value - q) * w * w / norm  # dQ/d dist_i
+    dq = w / norm - c * g_dist
+    best = np.arange(q.shape[-1]) == q.argmax(-1)[..., None]
+    if qmax_grad == "exact":
+        dq += best * (c * g_dist.sum(-1, keepdims=True))
+    else:
+        dq = np.where(best, 0.0, dq)
+    du = -2.0 * diff * g_dist[..., None]
+    return value[..., 0], dq, du
+
+
+def td_target(
+    r: np.ndarray, done: np.ndarray, v: np.ndarray, v_next: np.ndarray, cfg: WireFitConfig
+) -> np.ndarray:
+    """Learning target per row: ``r + gamma v_next`` (Q-learning) or the advantage-learning
+    ``v + (r + gamma v_next - v) / k``; ``v_next`` counts 0 where ``done``. ``v``, ``v_next``:
+    the best wire's value in the state and the next state."""
+    future = r + np.where(done, 0.0, cfg.gamma * v_next)
+    if cfg.target == "q":
+        return future
+    return v + (future - v) / cfg.advantage_k
+
+
+def _dist(u, q, actions, c, eps):
+    diff = actions[..., None, :] - u
+    dist = (diff * diff).sum(-1) + c * (q.max(-1, keepdims=True) - q) + eps
+    return diff, dist
+
+
+class WireNet:
+    """The MLP state -> wires. All weights live in one flat vector ``theta``.
+
+    Layer ``i`` computes ``a_{i+1} = tanh(a_i @ W_i.T + b_i)`` (no tanh on the output layer); the
+    output holds ``n * d`` wire-action pre-activations (``u = tanh(.)``) then ``n`` values.
+    """
+
+    def __init__(
+        self, state_dim: int, action_dim: int, hidden: tuple[int, ...], n_wires: int,
+        low: np.ndarray, high: np.ndarray, theta: np.ndarray | None = None,
+    ) -> None:
+        self.state_dim, self.action_dim, self.n_wires = state_dim, action_dim, n_wires
+        self.hidden = tuple(hidden)
+        self.low, self.high = low, high
+        self._mid, self._scale = (high + low) / 2, 2.0 / (high - low)
+        self.sizes = (state_dim, *hidden, n_wires * (action_dim + 1))
+        size = sum(o * (i + 1) for i, o in zip(self.sizes[:-1], self.sizes[1:], strict=True))
+        self.theta = np.zeros(size) if theta is None else theta
+        if self.theta.shape != (size,):
+            raise ValueError(f"theta has shape {self.theta.shape}, expected ({size},)")
+        self.layers = self.views(self.theta)
+
+    def views(self, flat: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(W, b)`` views into ``flat`` (theta, a gradient, a velocity) per layer."""
+        layers, at = [], 0
+        for fan_in, fan_out in zip(self.sizes[:-1], self.sizes[1:], strict=True):
+            w = flat[at : at + fan_in * fan_out].reshape(fan_out, fan_in)
+            at += fan_in * fan_out
+            layers.append((w, flat[at : at + fan_out]))
+            at += fan_out
+        return layers
+
+    def copy(self) -> WireNet:
+        """An independent network with the same weights."""
+        return WireNet(
+            self.state_dim, self.action_dim, self.hidden, self.n_wires, self.low, self.high,
+            self.theta.copy(),
+        )
+
+    def forward(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """Wires for ``states`` (B, state_dim): ``u`` (B, n, d), ``q`` (B, n), layer inputs."""
+        a = (states - self._mid) * self._scale
+        acts = [a]
+        for w, b in self.layers[:-1]:
+            a = np.tanh(a @ w.T + b)
+            acts.append(a)
+        w, b = self.layers[-1]
+        out = a @ w.T + b
+        nd = self.n_wires * self.action_dim
+        u = np.tanh(out[:, :nd]).reshape(len(states), self.n_wires, self.action_dim)
+        return u, out[:, nd:], acts
+
+    def backward(
+        self, acts: list[np.ndarray], u: np.ndarray, du: np.ndarray, dq: np.ndarray,
+        grads: list[tuple[np.ndarray, np.ndarray]],
+    ) -> None:
+        """Write dL/dtheta into ``grads`` (:meth:`views` of a buffer), summed over the batch.
+
+        ``du`` (B, n, d) and ``dq`` (B, n) are dL/du and dL/dq; ``acts`` from :meth:`forward`.
+        """
+        g = np.concatenate([(du * (1.0 - u * u)).reshape(len(dq), -1), dq], axis=1)
+        for i in range(len(self.layers) - 1, -1, -1):
+            gw, gb = grads[i]
+            np.matmul(g.T, acts[i], out=gw)
+            g.sum(0, out=gb)
+            if i:
+                g = (g @ self.layers[i][0]) * (1.0 - acts[i] * acts[i])
+
+    def initialise(self, rng: np.random.Generator, spread: float, q_init: float) -> None:
+        """Glorot-uniform weights, zero hidden biases, wire actions spread, values ``q_init``."""
+        for w, b in self.layers:
+            limit = np.sqrt(6.0 / sum(w.shape))
+            w[...] = rng.uniform(-limit, limit, w.shape)
+            b[...] = 0.0
+        w, b = self.layers[-1]
+        w *= _OUT_INIT_SCALE
+        nd = self.n_wires * self.action_dim
+        layout = spread_layout(self.n_wires, self.action_dim, spread, rng)
+        b[:nd] = np.arctanh(layout).ravel()
+        b[nd:] = q_init
+
+
+def spread_layout(n: int, d: int, spread: float, rng: np.random.Generator) -> np.ndarray:
+    """``n`` points in [-spread, spread]^d: the most spread of 32 Latin hypercubes (maximin)."""
+    best, best_gap = None, -1.0
+    for _ in range(32):
+        strata = np.argsort(rng.random((d, n)), axis=1).T
+        points = (strata + rng.random((n, d))) * (2.0 / n) - 1.0
+        gaps = np.linalg.norm(points[:, None] - points[None], axis=-1)[np.triu_indices(n, 1)]
+        gap = gaps.min() if gaps.size else 0.0
+        if gap > best_gap:
+            best, best_gap = points, gap
+    return best * spread
+
+
+class WireFitPolicy:
+    """A frozen copy of a wire-fitting model (see :class:`robotctl.learners.base.WirePolicy`)."""
+
+    def __init__(self, net: WireNet, smoothing: float, eps: float) -> None:
+        self._net, self._c, self._eps = net, smoothing, eps
+
+    def wires(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Wire actions (n, action_dim) in [-1, 1] and values (n,) in ``state``."""
+        u, q, _ = self._net.forward(np.asarray(state, dtype=float)[None])
+        return u[0], q[0]
+
+    def greedy(self, state: np.ndarray) -> np.ndarray:
+        """The best wire's action (the argmax of the interpolated Q), shape (action_dim,)."""
+        u, q = self.wires(state)
+        return u[np.argmax(q)]
+
+    def q_values(self, state: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Interpolated Q(state, a) for each row of ``actions`` (M, action_dim); returns (M,)."""
+        u, q = self.wires(state)
+        return wire_q(u, q, np.asarray(actions, dtype=float), self._c, self._eps)
+
+
+class WireFitLearner(Learner):
+    """Wire fitting trained by incremental back-propagation with momentum and replay.
+
+    Args:
+        state_dim: length of a state vector.
+        action_dim: length of an action vector (each component in [-1, 1]).
+        config: hyper-parameters; ``None`` uses the tuned defaults.
+        seed: seeds every random choice (initial weights, replay picks).
+    """
+
+    kind = "wirefit"
+
+    def __init__(
+        self, state_dim: int, action_dim: int, config: WireFitConfig | None = None, seed: int = 0
+    ) -> None:
+        if state_dim < 1 or action_dim < 1:
+            raise ConfigError(f"wirefit: state_dim and action_dim must be >= 1, got "
+                              f"{state_dim} and {action_dim}")
+        self.config = cfg = config if config is not None else WireFitConfig()
+        self.state_dim, self.action_dim, self.seed = state_dim, action_dim, seed
+        self.rng = np.random.default_rng(seed)
+        low, high = _bounds(cfg.state_low, cfg.state_high, state_dim)
+        self.net = WireNet(state_dim, action_dim, cfg.hidden, cfg.n_wires, low, high)
+        self.net.initialise(self.rng, cfg.wire_spread, cfg.q_init)
+        self.velocity = np.zeros_like(self.net.theta)
+        self._grad = np.zeros_like(self.net.theta)
+        self._grad_views = self.net.views(self._grad)
+        self.replay = ReplayBuffer(cfg.replay_capacity, state_dim, action_dim)
+        self.updates = 0
+
+    def learn(self, experience: Experience) -> None:
+        """Learn the new transition, then re-present ``config.replay`` past ones."""
+        cfg, buf = self.config, self.replay
+        s = np.asarray(experience.state, dtype=float).reshape(1, self.state_dim)
+        a = np.asarray(experience.action, dtype=float).reshape(1, self.action_dim)
+        s2 = np.asarray(experience.next_state, dtype=float).reshape(1, self.state_dim)
+        r = np.array([float(experience.reward)])
+        done = np.array([bool(experience.done)])
+        idx = buf.pick(cfg.replay, cfg.replay_mode, self.rng)
+        batch = (np.concatenate([s, buf.states[idx]]), np.concatenate([a, buf.actions[idx]]),
+                 np.concatenate([r, buf.rewards[idx]]), np.concatenate([s2, buf.next_states[idx]]),
+                 np.concatenate([done, buf.dones[idx]]))
+        for j in range(0, len(idx) + 1, cfg.batch_size):
+            k = slice(j, j + cfg.batch_size)
+            self._update(*(x[k] for x in batch))
+        buf.add(s[0], a[0], r[0], s2[0], done[0])
+
+    def _update(self, s, a, r, s2, done) -> None:
+        """One momentum step on the summed loss 1/2 (Q(s, a) - target)^2 over the rows."""
+        cfg, n = self.config, len(s)
+        u_all, q_all, acts = self.net.forward(np.concatenate([s, s2]))
+        u, q = u_all[:n], q_all[:n]
+        target = td_target(r, done, q.max(1), q_all[n:].max(1), cfg)
+        value, dq, du = wire_q_grad(u, q, a, cfg.smoothing, cfg.eps, cfg.qmax_grad)
+        err = (value - target)[:, None]
+        self.net.backward([x[:n] for x in acts], u, du * err[..., None], dq * err,
+                          self._grad_views)
+        self.velocity *= cfg.momentum
+        self._grad *= cfg.lr
+        self.velocity -= self._grad
+        self.net.theta += self.velocity
+        self.updates += 1
+
+    def snapshot(self) -> WireFitPolicy:
+        """An independent frozen copy (the weights are copied, ~2,000 floats by default)."""
+        return WireFitPolicy(self.net.copy(), self.config.smoothing, self.config.eps)
+
+    def save(self, path: Path) -> None:
+        """Checkpoint weights, momentum, replay buffer and rng: a loaded learner continues
+        bit-identically."""
+        arrays = {"theta": self.net.theta, "velocity": self.velocity, **self.replay.arrays()}
+        meta = {
+            "config": asdict(self.config), "state_dim": self.state_dim,
+            "action_dim": self.action_dim, "seed": self.seed, "updates": self.updates,
+            "rng": self.rng.bit_generator.state,
+        }
+        save_npz(path, self.kind, arrays, meta)
+
+    @classmethod
+    def restore(cls, arrays: dict[str, np.ndarray], meta: dict, where: str) -> WireFitLearner:
+        """Rebuild a learner from :meth:`save` output; ``where`` names the file in errors."""
+        try:
+            config = WireFitConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                      for k, v in meta["config"].items()})
+            learner = cls(meta["state_dim"], meta["action_dim"], config, meta["seed"])
+            theta, velocity = arrays["theta"], arrays["velocity"]
+            learner.rng.bit_generator.state = meta["rng"]
+            learner.updates = meta["updates"]
+        except (KeyError, TypeError, ValueError) as e:
+            raise CheckpointError(f"{where}: bad wirefit checkpoint ({e!r})") from e
+        if theta.shape != learner.net.theta.shape or velocity.shape != theta.shape:
+            raise CheckpointError(f"{where}: weights have shape {theta.shape}, the config needs "
+                                  f"{learner.net.theta.shape}")
+        learner.net.theta[:] = theta
+        learner.velocity[:] = velocity
+        learner.replay.restore(arrays, where)
+        return learner

@@ -1,0 +1,72 @@
+"""PNG plots of runs and learned values (matplotlib, imported only here, drawing off-screen)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from robotctl.learners.base import Policy
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def learning_curve(summaries: Mapping[str, dict], path: Path, *, title: str = "") -> None:
+    """Final distance per episode (top) and exploration probability (bottom), one line per run."""
+    plt = _pyplot()
+    fig, (top, bottom) = plt.subplots(
+        2, 1, sharex=True, figsize=(7, 5.5), gridspec_kw={"height_ratios": [3, 1.3]}
+    )
+    for label, summary in summaries.items():
+        episodes = summary["episodes"]
+        x = [e["index"] + 1 for e in episodes]
+        top.plot(x, [e["final_distance"] for e in episodes], marker="o", ms=3, label=label)
+        bottom.plot(x, [e["explore_p"] for e in episodes], label=label)
+    top.set_ylabel("final distance (normalised)")
+    top.set_ylim(bottom=0)
+    top.grid(alpha=0.3)
+    top.legend()
+    top.set_title(title)
+    bottom.set_ylabel("P(random action)")
+    bottom.set_xlabel("episode")
+    bottom.set_ylim(0, 1)
+    bottom.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def value_surface(
+    policy: Policy, state: np.ndarray, path: Path, *, resolution: int = 81, title: str = ""
+) -> None:
+    """Q(state, (left, right)) over the action square [-1, 1]^2, with the wires if it has them."""
+    plt = _pyplot()
+    grid = np.linspace(-1.0, 1.0, resolution)
+    left, right = np.meshgrid(grid, grid)
+    actions = np.column_stack([left.ravel(), right.ravel()])
+    q = policy.q_values(np.asarray(state, float), actions).reshape(left.shape)
+    fig, ax = plt.subplots(figsize=(6, 5))
+    mesh = ax.pcolormesh(left, right, q, shading="auto", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="Q")
+    wires = getattr(policy, "wires", None)
+    if wires is not None:
+        u, _ = wires(np.asarray(state, float))
+        ax.scatter(u[:, 0], u[:, 1], c="white", edgecolors="black", s=40, label="wires")
+    best = policy.greedy(np.asarray(state, float))
+    ax.scatter([best[0]], [best[1]], marker="*", c="red", s=160, label="greedy action")
+    ax.set_xlabel("left wheel")
+    ax.set_ylabel("right wheel")
+    ax.set_aspect("equal")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(title or f"Q at state ({state[0]:.2f}, {state[1]:.2f})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

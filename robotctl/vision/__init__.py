@@ -1,0 +1,5 @@
+"""Colour landmarks in camera frames: :class:`ColourClassifier` (cameras live in ``cameras.py``)."""
+
+from robotctl.vision.lut import ColourClassifier
+
+__all__ = ["ColourClassifier"]

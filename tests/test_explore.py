@@ -1,0 +1,127 @@
+"""Exploration: epsilon-greedy, the adaptive wire-spread rule, seeding and config checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from robotctl.errors import ConfigError
+from robotctl.explore import ExploreConfig, make_explorer, wire_spread
+from robotctl.learners import make_learner
+
+STATE = np.array([0.3, 0.6])
+
+
+class FixedWires:
+    """A policy whose wires are given (pure logic: the rule only reads wires)."""
+
+    def __init__(self, u, q):
+        self.u, self.q = np.asarray(u, dtype=float), np.asarray(q, dtype=float)
+
+    def wires(self, state):
+        return self.u, self.q
+
+    def greedy(self, state):
+        return self.u[np.argmax(self.q)]
+
+    def q_values(self, state, actions):
+        return np.zeros(len(actions))
+
+
+def choose_many(config, policy, n=2000, seed=0):
+    explorer, rng = make_explorer(config), np.random.default_rng(seed)
+    results = [explorer.choose(policy, STATE, rng) for _ in range(n)]
+    return np.array([a for a, _ in results]), np.array([p for _, p in results])
+
+
+def test_epsilon_zero_is_greedy():
+    policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
+    actions, ps = choose_many(ExploreConfig(mode="epsilon", epsilon=0.0), policy, n=50)
+    assert np.all(ps == 0)
+    np.testing.assert_array_equal(actions, np.tile(policy.greedy(STATE), (50, 1)))
+
+
+def test_epsilon_one_uniform_is_random_within_bounds():
+    policy = FixedWires([[0.9, 0.9]], [0.0])
+    actions, ps = choose_many(ExploreConfig(epsilon=1.0, sigma=0.0), policy, n=4000)
+    assert np.all(ps == 1)
+    assert actions.min() >= -1 and actions.max() <= 1
+    np.testing.assert_allclose(actions.mean(0), 0, atol=0.05)
+    np.testing.assert_allclose(actions.std(0), 1 / np.sqrt(3), atol=0.03)
+
+
+def test_gaussian_random_actions_centre_on_greedy_and_are_clipped():
+    policy = FixedWires([[0.2, 0.95]], [0.0])
+    actions, _ = choose_many(ExploreConfig(epsilon=1.0, sigma=0.2), policy, n=4000)
+    assert actions.min() >= -1 and actions.max() <= 1
+    assert np.mean(actions[:, 1] == 1.0) > 0.3  # about 40% of draws clip at the top
+    assert actions[:, 0].mean() == pytest.approx(0.2, abs=0.02)
+    assert actions[:, 0].std() == pytest.approx(0.2, abs=0.02)
+
+
+def test_epsilon_sets_the_fraction_of_random_actions():
+    policy = FixedWires([[0.5, -0.5]], [0.0])
+    actions, ps = choose_many(ExploreConfig(epsilon=0.3, sigma=0.2), policy, n=4000)
+    assert np.all(ps == 0.3)
+    assert np.mean(np.any(actions != [0.5, -0.5], axis=1)) == pytest.approx(0.3, abs=0.03)
+
+
+def test_adaptive_probability_by_hand_and_independent_of_wire_count():
+    u, q = [[0, 0], [1, 0], [0, 1]], [0.0, -1.0, -2.0]
+    config = ExploreConfig(mode="adaptive", temperature=2.0)
+    _, ps = choose_many(config, FixedWires(u, q), n=3)
+    np.testing.assert_allclose(ps, np.exp(-1 / 2.0))
+    _, ps_doubled = choose_many(config, FixedWires(u + u[1:], q + q[1:]), n=3)
+    np.testing.assert_allclose(ps_doubled, ps)
+
+
+def test_adaptive_probability_falls_as_wires_spread():
+    rng = np.random.default_rng(0)
+    layout, q = rng.uniform(-1, 1, (8, 2)), rng.normal(size=8)
+    config = ExploreConfig(mode="adaptive", temperature=1.5)
+    ps = [choose_many(config, FixedWires(layout * k, q), n=1)[1][0] for k in (0, 0.1, 0.4, 1)]
+    assert ps[0] == 1.0
+    assert np.all(np.diff(ps) < 0)
+    assert wire_spread(layout[:1], q[:1]) == 0.0
+
+
+def test_adaptive_with_a_real_wire_policy():
+    policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
+    actions, ps = choose_many(ExploreConfig(mode="adaptive", temperature=1.5), policy, n=500)
+    u, q = policy.wires(STATE)
+    np.testing.assert_allclose(ps, np.exp(-wire_spread(u, q) / 1.5))
+    assert 0 < ps[0] < 1
+    greedy = np.all(actions == policy.greedy(STATE), axis=1)
+    assert np.mean(~greedy) == pytest.approx(ps[0], abs=0.07)
+
+
+def test_adaptive_needs_wires():
+    raster = make_learner("raster", 2, 2).snapshot()
+    config = ExploreConfig(mode="adaptive")
+    with pytest.raises(ConfigError, match="adaptive.*RasterPolicy"):
+        make_explorer(config).choose(raster, STATE, np.random.default_rng(0))
+    with pytest.raises(ConfigError, match="adaptive.*'raster'"):
+        make_explorer(config, learner="raster")
+    make_explorer(config, learner="wirefit")
+
+
+def test_none_is_greedy_and_seeded_runs_replay():
+    policy = make_learner("wirefit", 2, 2, seed=1).snapshot()
+    actions, ps = choose_many(ExploreConfig(mode="none"), policy, n=5)
+    assert np.all(ps == 0) and np.all(actions == policy.greedy(STATE))
+    for mode in ("epsilon", "adaptive"):
+        a1, p1 = choose_many(ExploreConfig(mode=mode), policy, n=300, seed=7)
+        a2, p2 = choose_many(ExploreConfig(mode=mode), policy, n=300, seed=7)
+        a3, _ = choose_many(ExploreConfig(mode=mode), policy, n=300, seed=8)
+        np.testing.assert_array_equal(a1, a2)
+        np.testing.assert_array_equal(p1, p2)
+        assert not np.array_equal(a1, a3)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"mode": "softmax"}, "explore.mode"), ({"epsilon": 1.5}, "explore.epsilon"),
+    ({"sigma": -0.1}, "explore.sigma"), ({"temperature": 0.0}, "explore.temperature"),
+])
+def test_bad_config_values_name_the_field(kwargs, field):
+    with pytest.raises(ConfigError, match=field):
+        ExploreConfig(**kwargs)
