@@ -80,7 +80,7 @@ def run_sim(
     if run.clock not in CLOCKS:
         raise ValueError(f"clock must be one of {CLOCKS}, got {run.clock!r}")
     learner_seed, loop_seed = np.random.SeedSequence(run.seed).spawn(2)
-    wall0, cpu0 = time.monotonic(), time.process_time()
+    wall0 = time.monotonic()
     with open_driver(
         f"sim://{run.task}?seed={run.seed}", realtime=run.clock == "realtime"
     ) as driver:
@@ -107,9 +107,11 @@ def run_sim(
                 rng=np.random.default_rng(loop_seed),
                 config=run.config.loop,
             )
+            cpu0 = time.process_time()
             episodes = controller.run(run.episodes, on_episode)
+            cpu = time.process_time() - cpu0
         offered, learned = thread.offered, thread.learned
-    wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
+    wall = time.monotonic() - wall0
     summary = {
         "task": run.task,
         "learner": run.learner,

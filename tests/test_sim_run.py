@@ -76,8 +76,11 @@ def test_realtime_learns_in_the_background_and_counts_drops(tmp_path):
     assert s["experiences_learned"] + s["experiences_dropped"] == s["experiences_offered"]
     assert s["experiences_learned"] >= 1
 
-    # A learner far slower than the loop (thousands of replays per experience) must drop.
-    slow = fast + "[wirefit]\nreplay = 3000\n"
+    # A learner far slower than the loop (a wide network, one update per replayed sample) drops.
+    slow = (
+        "[centre]\nsteps_per_episode = 40\n[loop]\naction_time_s = 0.01\n"
+        "[wirefit]\nhidden = [1024, 1024]\nreplay = 64\nbatch_size = 1\n"
+    )
     s = sim(tmp_path, "rt_slow", "--clock", "realtime", "--episodes", "1", config=slow)
     assert s["experiences_dropped"] > 0
     assert s["experiences_learned"] + s["experiences_dropped"] == s["experiences_offered"]

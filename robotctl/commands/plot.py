@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
             args.state,
             args.out,
             resolution=args.resolution,
-            title=f"{learner.kind}: Q at state {tuple(args.state)}",
+            title=f"{learner.kind}: Q at state ({', '.join(f'{x:.2f}' for x in args.state)})",
         )
     else:
         summaries = {}

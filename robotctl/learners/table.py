@@ -35,7 +35,7 @@ class RasterConfig:
     """Cells per action dimension over [-1, 1] (or one value for all)."""
     alpha: float = 0.3
     """Learning rate of eq. 7, in (0, 1]."""
-    gamma: float = 0.9
+    gamma: float = 0.7
     """Discount factor, in [0, 1]."""
     q_init: float = 0.0
     """Initial value of every table entry, in reward units."""

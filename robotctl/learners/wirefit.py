@@ -8,7 +8,11 @@ outputs) and a value ``q_i``. The value of any action ``u`` is interpolated (see
 
 so ``max_u Q(x, u) = max_i q_i``, reached at the best wire's action: Q-learning needs no search.
 A sample is learned by minimising ``1/2 (Q(x, u) - Q_t)^2`` by back-propagation through the
-interpolator (eqs. 20-22) into the network, one update per sample, with momentum (eq. 14).
+interpolator (eqs. 20-22) into the network, with momentum (eq. 14). After each new sample,
+``replay`` past ones are re-presented (persistent excitation). ``batch_size=1`` is the seed's
+incremental back-propagation, one update per sample; the default presents the new sample and its
+replays in order in chunks of ``batch_size`` with summed gradients: on the centre-task twin that
+learned better (because it affords 4x the replay) at a third of the CPU time.
 
 Eq. 21 treats ``q_max`` as a constant and is wrong for the best wire (the seed's caveat).
 ``qmax_grad="exact"`` adds the missing term (every ``dist_i`` depends on ``q_max``), which matches
@@ -50,11 +54,11 @@ class WireFitConfig:
     """Widths of the hidden tanh layers of the MLP."""
     n_wires: int = 8
     """Number of wires (action, value) the network outputs per state."""
-    lr: float = 0.02
-    """Learning rate of the incremental back-propagation (per sample)."""
+    lr: float = 0.01
+    """Learning rate of the back-propagation (gradients are summed over a batch)."""
     momentum: float = 0.9
     """Momentum of the weight updates (eq. 14), in [0, 1)."""
-    gamma: float = 0.9
+    gamma: float = 0.8
     """Discount factor, in [0, 1]."""
     smoothing: float = 0.01
     """Smoothing constant ``c`` of the interpolation (eq. 18), >= 0."""
@@ -66,13 +70,13 @@ class WireFitConfig:
     """Learning target: "q" (Q-learning) or "advantage" (advantage learning, see module doc)."""
     advantage_k: float = 0.5
     """Advantage scale ``k`` in (0, 1] for ``target="advantage"`` (1 is Q-learning)."""
-    replay: int = 32
+    replay: int = 128
     """Past transitions re-presented after each new one (persistent excitation); 0 turns it off."""
     replay_mode: str = "random"
     """Which past transitions: "random" (uniform, with replacement) or "recent" (the latest)."""
     replay_capacity: int = 10_000
     """Transitions the replay buffer keeps (oldest dropped first)."""
-    batch_size: int = 1
+    batch_size: int = 16
     """Transitions per gradient step: the new one and its replays are presented in order, in
     chunks of this many with their gradients summed. 1 is the seed's one update per sample."""
     wire_spread: float = 0.8
@@ -288,7 +292,7 @@ class WireFitPolicy:
 
 
 class WireFitLearner(Learner):
-    """Wire fitting trained by incremental back-propagation with momentum and replay.
+    """Wire fitting trained by back-propagation with momentum and replay (persistent excitation).
 
     Args:
         state_dim: length of a state vector.

@@ -1,0 +1,357 @@
+"""drivers.thymio_dbus: URL parsing and scaling, then the real stack (dbus-daemon, a headless
+asebaplayground and asebamedulla, see tests/aseba_stack.py): commands, sensing, the on-robot
+dead-man timer, medulla restarts and missing bus / service / node.
+
+The stack is observed through an independent D-Bus connection (``stack.peer``) and dbus-monitor.
+A missing component skips these tests, or fails them under ROBOTCTL_REQUIRE_COMPONENTS=1.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import selectors
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from drivers import DriverError, DriverURL, open_driver, thymio_dbus
+from drivers.thymio_dbus import (
+    SENSORS_VARIABLE,
+    ThymioOptions,
+    parse_url,
+    render_script,
+    to_thymio_units,
+)
+from robotctl.errors import (
+    ConfigError,
+    DriverDisconnected,
+    DriverNotFound,
+    DriverProtocolError,
+    DriverTimeout,
+)
+from tests.aseba_stack import (
+    NODE,
+    SERVICE,
+    AsebaStack,
+    CallMonitor,
+    require_components,
+    running_stack,
+    shared_stack,  # noqa: F401 (a fixture)
+)
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def target(stack: AsebaStack) -> tuple[int, int]:
+    """motor.left/right.target as the robot has them, read through the peer connection."""
+    return stack.peer.get("motor.left.target")[0], stack.peer.get("motor.right.target")[0]
+
+
+# -- URL parsing and scaling (no components) -------------------------------------------------
+def test_parse_url_defaults() -> None:
+    assert parse_url(DriverURL.parse("thymio+dbus://session/thymio-II")) == ThymioOptions(
+        node="thymio-II", system_bus=False, address=None, max_speed=500, watchdog_ms=500,
+        timeout_s=2.0,
+    )
+
+
+def test_parse_url_options() -> None:
+    url = DriverURL.parse(
+        "thymio+dbus://system/robot1?address=unix:path=/run/x,guid=1"
+        "&max_speed=300&watchdog_ms=250&timeout_s=0.5"
+    )
+    assert parse_url(url) == ThymioOptions(
+        node="robot1", system_bus=True, address="unix:path=/run/x,guid=1", max_speed=300,
+        watchdog_ms=250, timeout_s=0.5,
+    )
+
+
+@pytest.mark.parametrize("url, needle", [
+    ("thymio+dbus://bogus/thymio-II", "'session' or 'system'"),
+    ("thymio+dbus://session/", "node name"),
+    ("thymio+dbus://session/a/b", "node name"),
+    ("thymio+dbus://session/t?max_speed=0", "max_speed"),
+    ("thymio+dbus://session/t?max_speed=501", "max_speed"),
+    ("thymio+dbus://session/t?max_speed=fast", "max_speed"),
+    ("thymio+dbus://session/t?watchdog_ms=50", "watchdog_ms"),
+    ("thymio+dbus://session/t?timeout_s=0", "timeout_s"),
+    ("thymio+dbus://session/t?speed=3", "unknown option(s) speed"),
+])
+def test_bad_urls_are_config_errors(url: str, needle: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        open_driver(url)
+    assert needle in str(info.value) and url in str(info.value)
+
+
+def test_keyword_options_are_rejected() -> None:
+    with pytest.raises(ConfigError, match="in the URL"):
+        open_driver("thymio+dbus://session/thymio-II", realtime=True)
+
+
+@pytest.mark.parametrize("value, max_speed, units", [
+    (1.0, 500, 500), (-1.0, 500, -500), (0.5, 300, 150), (-0.25, 200, -50), (0.0, 500, 0),
+    (0.001, 500, 0), (0.003, 500, 2),
+])
+def test_to_thymio_units(value: float, max_speed: int, units: int) -> None:
+    assert to_thymio_units(value, max_speed) == units
+
+
+@pytest.mark.parametrize("watchdog_ms, tick_ms, ticks", [(500, 50, 9), (100, 10, 9),
+                                                         (1234, 123, 9), (30000, 3000, 9)])
+def test_render_script_fills_the_template(watchdog_ms: int, tick_ms: int, ticks: int) -> None:
+    text = render_script('bot "1" <a&b>', 7, watchdog_ms)
+    assert "$" not in text
+    assert f'<constant value="{tick_ms}" name="TICK_MS"/>' in text
+    assert f'<constant value="{ticks}" name="WATCHDOG_TICKS"/>' in text
+    assert '<node nodeId="7" name="bot &quot;1&quot; &lt;a&amp;b&gt;">' in text
+    assert f"var {SENSORS_VARIABLE}[14]" in text
+
+
+# -- missing bus, service, node -------------------------------------------------------------
+def test_missing_bus_address(tmp_path: Path) -> None:
+    address = f"unix:path={tmp_path / 'no-bus'}"
+    with pytest.raises(DriverNotFound, match="cannot connect") as info:
+        open_driver(f"thymio+dbus://session/{NODE}?address={address}&timeout_s=1")
+    assert address in str(info.value)
+
+
+def test_missing_session_bus_variable(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("DBUS_SESSION_BUS_ADDRESS", raising=False)
+    with pytest.raises(DriverNotFound, match="DBUS_SESSION_BUS_ADDRESS is not set"):
+        open_driver(f"thymio+dbus://session/{NODE}?timeout_s=1")
+
+
+def test_missing_system_bus(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    address = f"unix:path={tmp_path / 'no-system-bus'}"
+    monkeypatch.setenv("DBUS_SYSTEM_BUS_ADDRESS", address)
+    with pytest.raises(DriverNotFound, match="cannot connect to the system bus") as info:
+        open_driver(f"thymio+dbus://system/{NODE}?timeout_s=1")
+    assert address in str(info.value)
+
+
+def test_missing_service(tmp_path: Path) -> None:
+    require_components("dbus-daemon", locale=False)
+    stack = AsebaStack(tmp_path)
+    try:
+        stack.start_bus()
+        with pytest.raises(DriverNotFound, match=SERVICE.replace(".", r"\.")) as info:
+            open_driver(stack.url(timeout_s=1))
+        assert "asebamedulla" in str(info.value)
+    finally:
+        stack.close()
+
+
+def test_missing_node(shared_stack: AsebaStack) -> None:  # noqa: F811
+    with pytest.raises(DriverNotFound, match="node 'nonode' not on medulla's network") as info:
+        open_driver(shared_stack.url("nonode", timeout_s=0.5))
+    assert NODE in str(info.value)  # the nodes that are there
+
+
+def test_a_program_that_does_not_compile_is_reported(
+    shared_stack: AsebaStack, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,  # noqa: F811
+) -> None:
+    broken = tmp_path / "broken.aesl"
+    broken.write_text(thymio_dbus.SCRIPT_TEMPLATE.read_text().replace(
+        "robotctl.ticks = WATCHDOG_TICKS", "robotctl.ticks = = WATCHDOG_TICKS"))
+    monkeypatch.setattr(thymio_dbus, "SCRIPT_TEMPLATE", broken)
+    scripts = set(Path(tempfile.gettempdir()).glob("robotctl-*.aesl"))
+    with pytest.raises(DriverProtocolError, match="the on-robot program did not load"):
+        open_driver(shared_stack.url(timeout_s=1))
+    assert set(Path(tempfile.gettempdir()).glob("robotctl-*.aesl")) <= scripts  # none left
+
+
+# -- commands and sensing on the shared stack (the robot only spins, so it stays put) ---------
+def test_wheel_commands_reach_motor_targets(shared_stack: AsebaStack) -> None:  # noqa: F811
+    with open_driver(shared_stack.url(max_speed=300)) as drv:
+        drv.set_wheels(1.0, -0.5)
+        assert target(shared_stack) == (300, -150)
+        drv.set_wheels(-1.0, 1.0)
+        assert target(shared_stack) == (-300, 300)
+        for bad in [(1.5, 0.0), (0.0, -1.01), (math.nan, 0.0), (0.0, math.inf)]:
+            with pytest.raises(ValueError, match="wheel speed must be in"):
+                drv.set_wheels(*bad)
+        assert target(shared_stack) == (-300, 300)  # the rejected commands sent nothing
+        drv.stop()
+        assert target(shared_stack) == (0, 0)
+
+
+def test_read_is_one_get_variable_with_every_sensor(
+    shared_stack: AsebaStack,  # noqa: F811
+) -> None:
+    require_components("dbus-monitor", locale=False)
+    peer = shared_stack.peer
+    with open_driver(shared_stack.url()) as drv, CallMonitor(shared_stack) as monitor:
+        drv.stop()  # nothing held, so the keep-alive sends nothing meanwhile
+        peer.call("PingNetwork")
+        readings = [drv.read() for _ in range(3)]
+        peer.call("PingNetwork")
+        calls = monitor.wait_for(peer.name, "PingNetwork", 2)
+        marks = [i for i, c in enumerate(calls) if c.sender == peer.name]
+        between = calls[marks[0] + 1 : marks[1]]
+        assert [(c.member, c.args) for c in between] == [
+            ("GetVariable", (f'string "{NODE}"', f'string "{SENSORS_VARIABLE}"'))
+        ] * 3
+        assert len({c.sender for c in between}) == 1
+
+        for s in readings:
+            assert (len(s.proximity), len(s.ground), len(s.wheel_speeds),
+                    len(s.acceleration)) == (7, 2, 2, 3)
+        assert readings[0].time_s < readings[1].time_s < readings[2].time_s
+
+        drv.set_wheels(0.4, -0.4)
+        deadline = time.monotonic() + 5
+        while not ((s := drv.read()).wheel_speeds[0] > 0.3 and s.wheel_speeds[1] < -0.3):
+            assert time.monotonic() < deadline, "wheel speeds never followed the command"
+        direct_ground = peer.get("prox.ground.delta")
+        direct_speeds = peer.get("motor.left.speed") + peer.get("motor.right.speed")
+        direct_acc = peer.get("acc")
+        assert s.wheel_speeds == pytest.approx((0.4, -0.4), abs=0.05)
+        assert [v * 500 for v in s.wheel_speeds] == pytest.approx(direct_speeds, abs=25)
+        assert list(s.ground) == pytest.approx(direct_ground, abs=80)
+        assert min(s.ground) > 500  # the white arena floor, not an unfilled slot
+        assert list(s.acceleration) == pytest.approx(direct_acc, abs=3)
+        assert s.proximity == (0.0,) * 7  # nothing within reach in the middle of the arena
+
+
+def test_keep_alive_holds_a_command_past_the_watchdog(
+    shared_stack: AsebaStack,  # noqa: F811
+) -> None:
+    with open_driver(shared_stack.url(watchdog_ms=300)) as drv:
+        drv.set_wheels(0.2, -0.2)
+        seen = set()
+        end = time.monotonic() + 1.2  # four watchdog periods without a new command
+        while time.monotonic() < end:
+            seen.add(target(shared_stack))
+        assert seen == {(100, -100)}
+        drv.stop()
+        assert target(shared_stack) == (0, 0)
+
+
+CHILD = """
+import sys, time
+from drivers import open_driver
+drv = open_driver(sys.argv[1])
+while True:
+    drv.set_wheels(0.4, -0.4)
+    print("driving", flush=True)
+    time.sleep(float(sys.argv[2]))
+"""
+
+
+def test_dead_man_timer_stops_a_killed_controller(shared_stack: AsebaStack) -> None:  # noqa: F811
+    watchdog_s, period_s = 0.5, 0.2
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD, shared_stack.url(watchdog_ms=500), str(period_s)],
+        stdout=subprocess.PIPE, env={**shared_stack.env, "PYTHONPATH": str(REPO)},
+    )
+    try:
+        with selectors.DefaultSelector() as sel:
+            sel.register(child.stdout, selectors.EVENT_READ)
+            assert sel.select(15), "the controller process never started driving"
+        assert child.stdout.readline() == b"driving\n"
+        time.sleep(2 * watchdog_s)  # it keeps driving while it lives
+        assert target(shared_stack) == (200, -200)
+        child.send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        while target(shared_stack) != (0, 0):
+            assert time.monotonic() - killed < 5, "the robot never stopped"
+        stopped_after = time.monotonic() - killed
+        assert stopped_after <= watchdog_s + period_s
+        deadline = time.monotonic() + 5
+        while abs(shared_stack.peer.get("motor.left.speed")[0]) > 10:
+            assert time.monotonic() < deadline, "the wheels kept turning"
+    finally:
+        child.kill()
+        child.wait(5)
+        child.stdout.close()
+
+
+def test_close_stops_the_motors_and_releases_the_driver(
+    shared_stack: AsebaStack,  # noqa: F811
+) -> None:
+    drv = open_driver(shared_stack.url())
+    drv.set_wheels(-0.3, 0.3)
+    assert target(shared_stack) == (-150, 150)
+    drv.close()
+    assert target(shared_stack) == (0, 0)
+    assert drv.closed and "closed" in repr(drv)
+    with pytest.raises(DriverError, match="closed"):
+        drv.read()
+    drv.close()  # twice is fine
+    assert not [t for t in threading.enumerate() if t.name.startswith("thymio-dbus")]
+
+
+# -- fresh stacks: motion in the arena, medulla restarts ---------------------------------------
+def test_robot_moves_in_the_playground(tmp_path: Path) -> None:
+    # 20 cm from the +x wall, facing it.
+    with running_stack(tmp_path, x=85.0, y=55.0, angle=0.0) as stack, \
+            open_driver(stack.url()) as drv:
+        assert drv.read().proximity == (0.0,) * 7
+        drv.set_wheels(0.5, 0.5)
+        deadline = time.monotonic() + 10
+        while (s := drv.read()).proximity[2] < 3000:  # the front sensor sees the wall
+            assert time.monotonic() < deadline, f"never reached the wall: {s}"
+        assert s.wheel_speeds == pytest.approx((0.5, 0.5), abs=0.05)
+        assert s.proximity[5:] == (0.0, 0.0)  # the rear sensors see nothing
+        drv.set_wheels(-0.5, -0.5)
+        deadline = time.monotonic() + 10
+        while max((s := drv.read()).proximity[:5]) > 0:
+            assert time.monotonic() < deadline, f"never backed away from the wall: {s}"
+        assert s.wheel_speeds == pytest.approx((-0.5, -0.5), abs=0.05)
+
+
+def test_medulla_restart_is_survived(tmp_path: Path) -> None:
+    with running_stack(tmp_path) as stack, \
+            open_driver(stack.url(timeout_s=5, watchdog_ms=300)) as drv:
+        drv.set_wheels(0.3, -0.3)
+        stack.stop_medulla()
+        for attempt in (lambda: drv.set_wheels(0.3, -0.3), drv.read):
+            began = time.monotonic()
+            with pytest.raises((DriverDisconnected, DriverTimeout)):
+                attempt()
+            assert time.monotonic() - began < drv.timeout_s  # failed fast: no wait for a timeout
+
+        # The first command after medulla is back waits for the node, reloads and succeeds.
+        stack.start_medulla(wait_node=False)
+        drv.set_wheels(0.2, -0.2)
+        assert target(stack) == (100, -100)
+        deadline = time.monotonic() + 5
+        while drv.read().wheel_speeds != pytest.approx((0.2, -0.2), abs=0.05):
+            assert time.monotonic() < deadline, "read() never showed the new command"
+
+        # A command held across a restart is not resumed: the robot stays stopped until told.
+        stack.stop_medulla(signal.SIGKILL)
+        stack.start_medulla()
+        time.sleep(0.6)  # two watchdog periods
+        assert target(stack) == (0, 0)
+        drv.set_wheels(-0.2, 0.2)
+        assert target(stack) == (-100, 100)
+
+        # A restart while the driver sent nothing (no failed call told it): still survived.
+        drv.stop()
+        stack.stop_medulla()
+        stack.start_medulla()
+        drv.set_wheels(0.1, -0.1)
+        assert target(stack) == (50, -50)
+
+
+def test_a_hung_medulla_times_out(tmp_path: Path) -> None:
+    with running_stack(tmp_path) as stack, open_driver(stack.url(timeout_s=0.5)) as drv:
+        os.kill(stack.medulla.pid, signal.SIGSTOP)
+        try:
+            for attempt in (drv.read, lambda: drv.set_wheels(0.1, -0.1)):
+                began = time.monotonic()
+                with pytest.raises(DriverTimeout, match="no reply within 0.5 s"):
+                    attempt()
+                assert time.monotonic() - began < drv.timeout_s + 1.0
+        finally:
+            os.kill(stack.medulla.pid, signal.SIGCONT)
+        drv.set_wheels(-0.1, 0.1)
+        assert target(stack) == (-50, 50)
