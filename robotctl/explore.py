@@ -12,9 +12,9 @@ Modes:
 * ``"none"``: always greedy.
 
 A random action is Gaussian around the greedy action (``sigma`` per component, clipped to
-[-1, 1]), or uniform over [-1, 1]^d when ``sigma`` is 0. Every call to :meth:`Explorer.choose`
-draws from the caller's generator the same way whatever the outcome (one uniform, and one action
-draw when random), so a seeded run replays exactly.
+[-1, 1]), or uniform over [-1, 1]^d when ``sigma`` is 0. All randomness comes from the caller's
+generator (one uniform per call, plus the random action when there is one; nothing in "none"
+mode), so a seeded run replays exactly.
 """
 
 from __future__ import annotations
@@ -90,8 +90,10 @@ class Explorer:
         else:
             wires = getattr(policy, "wires", None)
             if wires is None:
-                raise ConfigError(f"explore.mode: 'adaptive' needs a wire-fitting policy, got a "
-                                  f"{type(policy).__name__}")
+                raise ConfigError(
+                    f"explore.mode: 'adaptive' needs a wire-fitting policy, got a "
+                    f"{type(policy).__name__}"
+                )
             u, q = wires(state)
             greedy = np.asarray(u[np.argmax(q)], dtype=float)
             p = float(np.exp(-wire_spread(u, q) / cfg.temperature))

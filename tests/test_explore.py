@@ -118,10 +118,15 @@ def test_none_is_greedy_and_seeded_runs_replay():
         assert not np.array_equal(a1, a3)
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    ({"mode": "softmax"}, "explore.mode"), ({"epsilon": 1.5}, "explore.epsilon"),
-    ({"sigma": -0.1}, "explore.sigma"), ({"temperature": 0.0}, "explore.temperature"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"mode": "softmax"}, "explore.mode"),
+        ({"epsilon": 1.5}, "explore.epsilon"),
+        ({"sigma": -0.1}, "explore.sigma"),
+        ({"temperature": 0.0}, "explore.temperature"),
+    ],
+)
 def test_bad_config_values_name_the_field(kwargs, field):
     with pytest.raises(ConfigError, match=field):
         ExploreConfig(**kwargs)

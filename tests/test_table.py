@@ -36,8 +36,7 @@ def test_action_cells_centres_and_nearest():
     assert centres.shape == (25, 2)
     np.testing.assert_allclose(np.unique(centres[:, 0]), [-0.8, -0.4, 0.0, 0.4, 0.8])
     np.testing.assert_array_equal(raster.index(centres), np.arange(25))
-    np.testing.assert_array_equal(raster.index(np.array([[-1.0, 1.0], [0.19, -0.21]])),
-                                  [4, 11])
+    np.testing.assert_array_equal(raster.index(np.array([[-1.0, 1.0], [0.19, -0.21]])), [4, 11])
 
 
 def test_greedy_is_the_centre_of_the_best_cell():
@@ -58,12 +57,12 @@ def test_ties_are_broken_by_the_seed_not_the_first_cell():
 
 
 def test_per_dimension_rasters():
-    cfg = RasterConfig(state_bins=(4, 3), state_low=(0.0, -1.0), state_high=(1.0, 1.0),
-                       action_bins=(3,))
+    cfg = RasterConfig(
+        state_bins=(4, 3), state_low=(0.0, -1.0), state_high=(1.0, 1.0), action_bins=(3,)
+    )
     learner = make_learner("raster", 2, 2, cfg)
     assert learner.table.shape == (12, 9)
-    np.testing.assert_array_equal(learner.states.index(np.array([[1.0, -1.0], [0.3, 0.1]])),
-                                  [9, 4])
+    np.testing.assert_array_equal(learner.states.index(np.array([[1.0, -1.0], [0.3, 0.1]])), [9, 4])
     with pytest.raises(ConfigError, match="raster.state_bins: expected 1 or 2 values, got 3"):
         make_learner("raster", 2, 2, RasterConfig(state_bins=(2, 2, 2)))
     with pytest.raises(ConfigError, match="raster.alpha"):
@@ -74,8 +73,9 @@ def test_snapshot_independent_and_checkpoint_round_trip(tmp_path):
     learner = make_learner("raster", 2, 2, RasterConfig(state_bins=(6, 4)), seed=3)
     rng = np.random.default_rng(0)
     for _ in range(200):
-        learner.learn(Experience(rng.random(2), rng.uniform(-1, 1, 2), -rng.random(),
-                                 rng.random(2)))
+        learner.learn(
+            Experience(rng.random(2), rng.uniform(-1, 1, 2), -rng.random(), rng.random(2))
+        )
     policy = learner.snapshot()
     states, actions = rng.random((30, 2)), rng.uniform(-1, 1, (25, 2))
     before = [policy.q_values(s, actions) for s in states]

@@ -127,8 +127,9 @@ def test_td_targets_by_hand():
     v, v_next = np.array([-0.5, -0.5]), np.array([-0.4, -0.3])
     q = td_target(r, done, v, v_next, WireFitConfig(gamma=0.9))
     np.testing.assert_allclose(q, [-0.2 - 0.36, -1.0])
-    adv = td_target(r, done, v, v_next, WireFitConfig(gamma=0.9, target="advantage",
-                                                      advantage_k=0.5))
+    adv = td_target(
+        r, done, v, v_next, WireFitConfig(gamma=0.9, target="advantage", advantage_k=0.5)
+    )
     np.testing.assert_allclose(adv, [-0.5 + (-0.56 + 0.5) / 0.5, -0.5 + (-1.0 + 0.5) / 0.5])
 
 
@@ -222,8 +223,9 @@ def test_checkpoint_round_trip_continues_bit_identically(tmp_path):
     loaded = load_checkpoint(path)
     assert loaded.kind == "wirefit" and loaded.config == learner.config
     s, actions = np.array([0.2, 0.9]), np.random.default_rng(0).uniform(-1, 1, (50, 2))
-    np.testing.assert_array_equal(loaded.snapshot().q_values(s, actions),
-                                  learner.snapshot().q_values(s, actions))
+    np.testing.assert_array_equal(
+        loaded.snapshot().q_values(s, actions), learner.snapshot().q_values(s, actions)
+    )
     feed(learner, 20, seed=11)
     feed(loaded, 20, seed=11)  # replay picks come from the restored rng and buffer
     np.testing.assert_array_equal(loaded.net.theta, learner.net.theta)
@@ -273,12 +275,18 @@ def test_registry_makes_every_learner_and_checks_configs():
         make_learner("wirefit", 2, 2, config=RasterConfig())
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    ({"lr": 0.0}, "wirefit.lr"), ({"momentum": 1.0}, "wirefit.momentum"),
-    ({"qmax_grad": "sometimes"}, "wirefit.qmax_grad"), ({"replay_mode": "all"}, "replay_mode"),
-    ({"wire_spread": 1.0}, "wire_spread"), ({"batch_size": 0}, "batch_size"),
-    ({"target": "sarsa"}, "wirefit.target"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"lr": 0.0}, "wirefit.lr"),
+        ({"momentum": 1.0}, "wirefit.momentum"),
+        ({"qmax_grad": "sometimes"}, "wirefit.qmax_grad"),
+        ({"replay_mode": "all"}, "replay_mode"),
+        ({"wire_spread": 1.0}, "wire_spread"),
+        ({"batch_size": 0}, "batch_size"),
+        ({"target": "sarsa"}, "wirefit.target"),
+    ],
+)
 def test_bad_config_values_name_the_field(kwargs, field):
     with pytest.raises(ConfigError, match=field):
         WireFitConfig(**kwargs)

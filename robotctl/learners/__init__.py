@@ -18,8 +18,15 @@ from robotctl.learners.uniform import UniformLearner
 from robotctl.learners.wirefit import WireFitConfig, WireFitLearner
 
 __all__ = [
-    "LEARNERS", "Experience", "Learner", "Policy", "RasterConfig", "WireFitConfig", "WirePolicy",
-    "load_checkpoint", "make_learner",
+    "LEARNERS",
+    "Experience",
+    "Learner",
+    "Policy",
+    "RasterConfig",
+    "WireFitConfig",
+    "WirePolicy",
+    "load_checkpoint",
+    "make_learner",
 ]
 
 LEARNERS = ("wirefit", "raster", "random")
@@ -28,8 +35,11 @@ _CONFIGS = {"wirefit": WireFitConfig, "raster": RasterConfig, "random": type(Non
 
 
 def make_learner(
-    name: str, state_dim: int, action_dim: int,
-    config: WireFitConfig | RasterConfig | None = None, seed: int = 0,
+    name: str,
+    state_dim: int,
+    action_dim: int,
+    config: WireFitConfig | RasterConfig | None = None,
+    seed: int = 0,
 ) -> Learner:
     """A fresh learner of kind ``name`` (one of :data:`LEARNERS`).
 
@@ -47,8 +57,10 @@ def make_learner(
     if name not in LEARNERS:
         raise ConfigError(f"learner: unknown {name!r}, expected one of {', '.join(LEARNERS)}")
     if config is not None and not isinstance(config, _CONFIGS[name]):
-        raise ConfigError(f"learner {name!r}: got a {type(config).__name__}, expected "
-                          f"{_CONFIGS[name].__name__ if name != 'random' else 'no config'}")
+        raise ConfigError(
+            f"learner {name!r}: got a {type(config).__name__}, expected "
+            f"{_CONFIGS[name].__name__ if name != 'random' else 'no config'}"
+        )
     if name == "wirefit":
         return WireFitLearner(state_dim, action_dim, config, seed)
     if name == "raster":
@@ -62,11 +74,7 @@ def load_checkpoint(path: Path) -> Learner:
     Raises:
         CheckpointError: missing, corrupt or unknown-kind file (the message names ``path``).
     """
-    try:
-        kind, arrays, meta = load_npz(path)
-    except (EOFError, TypeError) as e:  # empty file, bare .npy, non-dict header: load_npz
-        # lets these through (reported to the lead); they are corrupt checkpoints all the same
-        raise CheckpointError(f"{path}: not a robotctl checkpoint or corrupt ({e})") from e
+    kind, arrays, meta = load_npz(path)
     classes = {"wirefit": WireFitLearner, "raster": RasterLearner, "random": UniformLearner}
     if kind not in classes:
         raise CheckpointError(f"{path}: checkpoint holds a {kind!r}, not a learner")

@@ -42,7 +42,11 @@ class ReplayBuffer:
         return self.size
 
     def add(
-        self, state: np.ndarray, action: np.ndarray, reward: float, next_state: np.ndarray,
+        self,
+        state: np.ndarray,
+        action: np.ndarray,
+        reward: float,
+        next_state: np.ndarray,
         done: bool,
     ) -> None:
         """Store one transition, overwriting the oldest when full."""

@@ -43,8 +43,11 @@ class RasterConfig:
     def __post_init__(self) -> None:
         checks = [
             ("state_bins", len(self.state_bins) > 0 and min(self.state_bins) >= 1, "counts >= 1"),
-            ("action_bins", len(self.action_bins) > 0 and min(self.action_bins) >= 1,
-             "counts >= 1"),
+            (
+                "action_bins",
+                len(self.action_bins) > 0 and min(self.action_bins) >= 1,
+                "counts >= 1",
+            ),
             ("alpha", 0 < self.alpha <= 1, "in (0, 1]"),
             ("gamma", 0 <= self.gamma <= 1, "in [0, 1]"),
         ]
@@ -78,16 +81,19 @@ class Raster:
 
     def centres(self) -> np.ndarray:
         """Centre of every cell in flat-index order, (size, d)."""
-        axes = [self.low[j] + (np.arange(n) + 0.5) * (self.high[j] - self.low[j]) / n
-                for j, n in enumerate(self.bins)]
+        axes = [
+            self.low[j] + (np.arange(n) + 0.5) * (self.high[j] - self.low[j]) / n
+            for j, n in enumerate(self.bins)
+        ]
         return np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
 
 
 class RasterPolicy:
     """A frozen copy of a Q-table. Ties between equal entries go to a fixed seeded priority."""
 
-    def __init__(self, table: np.ndarray, priority: np.ndarray, states: Raster,
-                 actions: Raster) -> None:
+    def __init__(
+        self, table: np.ndarray, priority: np.ndarray, states: Raster, actions: Raster
+    ) -> None:
         self._table, self._priority = table, priority
         self._states, self._actions = states, actions
         self._centres = actions.centres()
@@ -120,15 +126,21 @@ class RasterLearner(Learner):
         self, state_dim: int, action_dim: int, config: RasterConfig | None = None, seed: int = 0
     ) -> None:
         if state_dim < 1 or action_dim < 1:
-            raise ConfigError(f"raster: state_dim and action_dim must be >= 1, got "
-                              f"{state_dim} and {action_dim}")
+            raise ConfigError(
+                f"raster: state_dim and action_dim must be >= 1, got {state_dim} and {action_dim}"
+            )
         self.config = cfg = config if config is not None else RasterConfig()
         self.state_dim, self.action_dim, self.seed = state_dim, action_dim, seed
-        self.states = Raster(_per_dim("state_bins", cfg.state_bins, state_dim),
-                             _per_dim("state_low", cfg.state_low, state_dim),
-                             _per_dim("state_high", cfg.state_high, state_dim))
-        self.actions = Raster(_per_dim("action_bins", cfg.action_bins, action_dim),
-                              -np.ones(action_dim), np.ones(action_dim))
+        self.states = Raster(
+            _per_dim("state_bins", cfg.state_bins, state_dim),
+            _per_dim("state_low", cfg.state_low, state_dim),
+            _per_dim("state_high", cfg.state_high, state_dim),
+        )
+        self.actions = Raster(
+            _per_dim("action_bins", cfg.action_bins, action_dim),
+            -np.ones(action_dim),
+            np.ones(action_dim),
+        )
         self.table = np.full((self.states.size, self.actions.size), float(cfg.q_init))
         self.priority = np.random.default_rng(seed).random(self.table.shape)
 
@@ -148,23 +160,29 @@ class RasterLearner(Learner):
 
     def save(self, path: Path) -> None:
         """Checkpoint the table and its tie-breaking priorities."""
-        meta = {"config": asdict(self.config), "state_dim": self.state_dim,
-                "action_dim": self.action_dim, "seed": self.seed}
+        meta = {
+            "config": asdict(self.config),
+            "state_dim": self.state_dim,
+            "action_dim": self.action_dim,
+            "seed": self.seed,
+        }
         save_npz(path, self.kind, {"table": self.table, "priority": self.priority}, meta)
 
     @classmethod
     def restore(cls, arrays: dict[str, np.ndarray], meta: dict, where: str) -> RasterLearner:
         """Rebuild a learner from :meth:`save` output; ``where`` names the file in errors."""
         try:
-            config = RasterConfig(**{k: tuple(v) if isinstance(v, list) else v
-                                     for k, v in meta["config"].items()})
+            config = RasterConfig(
+                **{k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}
+            )
             learner = cls(meta["state_dim"], meta["action_dim"], config, meta["seed"])
             table, priority = arrays["table"], arrays["priority"]
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"{where}: bad raster checkpoint ({e!r})") from e
         if table.shape != learner.table.shape or priority.shape != table.shape:
-            raise CheckpointError(f"{where}: table has shape {table.shape}, the config needs "
-                                  f"{learner.table.shape}")
+            raise CheckpointError(
+                f"{where}: table has shape {table.shape}, the config needs {learner.table.shape}"
+            )
         learner.table[:] = table
         learner.priority[:] = priority
         return learner

@@ -41,8 +41,9 @@ class UniformLearner(Learner):
 
     def __init__(self, state_dim: int, action_dim: int, seed: int = 0) -> None:
         if state_dim < 1 or action_dim < 1:
-            raise ConfigError(f"random: state_dim and action_dim must be >= 1, got "
-                              f"{state_dim} and {action_dim}")
+            raise ConfigError(
+                f"random: state_dim and action_dim must be >= 1, got {state_dim} and {action_dim}"
+            )
         self.state_dim, self.action_dim, self.seed = state_dim, action_dim, seed
         self.rng = np.random.default_rng(seed)
         self._policy = UniformPolicy(action_dim, self.rng)
@@ -56,8 +57,12 @@ class UniformLearner(Learner):
 
     def save(self, path: Path) -> None:
         """Checkpoint the generator state, so a loaded baseline continues the same sequence."""
-        meta = {"state_dim": self.state_dim, "action_dim": self.action_dim, "seed": self.seed,
-                "rng": self.rng.bit_generator.state}
+        meta = {
+            "state_dim": self.state_dim,
+            "action_dim": self.action_dim,
+            "seed": self.seed,
+            "rng": self.rng.bit_generator.state,
+        }
         save_npz(path, self.kind, {}, meta)
 
     @classmethod

@@ -12,7 +12,7 @@ interpolator (eqs. 20-22) into the network, with momentum (eq. 14). After each n
 ``replay`` past ones are re-presented (persistent excitation). ``batch_size=1`` is the seed's
 incremental back-propagation, one update per sample; the default presents the new sample and its
 replays in order in chunks of ``batch_size`` with summed gradients: on the centre-task twin that
-learned better (because it affords 4x the replay) at a third of the CPU time.
+learned better (it affords 4x the replay) in 40% of the CPU time.
 
 Eq. 21 treats ``q_max`` as a constant and is wrong for the best wire (the seed's caveat).
 ``qmax_grad="exact"`` adds the missing term (every ``dist_i`` depends on ``q_max``), which matches
@@ -182,8 +182,14 @@ class WireNet:
     """
 
     def __init__(
-        self, state_dim: int, action_dim: int, hidden: tuple[int, ...], n_wires: int,
-        low: np.ndarray, high: np.ndarray, theta: np.ndarray | None = None,
+        self,
+        state_dim: int,
+        action_dim: int,
+        hidden: tuple[int, ...],
+        n_wires: int,
+        low: np.ndarray,
+        high: np.ndarray,
+        theta: np.ndarray | None = None,
     ) -> None:
         self.state_dim, self.action_dim, self.n_wires = state_dim, action_dim, n_wires
         self.hidden = tuple(hidden)
@@ -209,7 +215,12 @@ class WireNet:
     def copy(self) -> WireNet:
         """An independent network with the same weights."""
         return WireNet(
-            self.state_dim, self.action_dim, self.hidden, self.n_wires, self.low, self.high,
+            self.state_dim,
+            self.action_dim,
+            self.hidden,
+            self.n_wires,
+            self.low,
+            self.high,
             self.theta.copy(),
         )
 
@@ -227,7 +238,11 @@ class WireNet:
         return u, out[:, nd:], acts
 
     def backward(
-        self, acts: list[np.ndarray], u: np.ndarray, du: np.ndarray, dq: np.ndarray,
+        self,
+        acts: list[np.ndarray],
+        u: np.ndarray,
+        du: np.ndarray,
+        dq: np.ndarray,
         grads: list[tuple[np.ndarray, np.ndarray]],
     ) -> None:
         """Write dL/dtheta into ``grads`` (:meth:`views` of a buffer), summed over the batch.
@@ -307,8 +322,9 @@ class WireFitLearner(Learner):
         self, state_dim: int, action_dim: int, config: WireFitConfig | None = None, seed: int = 0
     ) -> None:
         if state_dim < 1 or action_dim < 1:
-            raise ConfigError(f"wirefit: state_dim and action_dim must be >= 1, got "
-                              f"{state_dim} and {action_dim}")
+            raise ConfigError(
+                f"wirefit: state_dim and action_dim must be >= 1, got {state_dim} and {action_dim}"
+            )
         self.config = cfg = config if config is not None else WireFitConfig()
         self.state_dim, self.action_dim, self.seed = state_dim, action_dim, seed
         self.rng = np.random.default_rng(seed)
@@ -330,9 +346,13 @@ class WireFitLearner(Learner):
         r = np.array([float(experience.reward)])
         done = np.array([bool(experience.done)])
         idx = buf.pick(cfg.replay, cfg.replay_mode, self.rng)
-        batch = (np.concatenate([s, buf.states[idx]]), np.concatenate([a, buf.actions[idx]]),
-                 np.concatenate([r, buf.rewards[idx]]), np.concatenate([s2, buf.next_states[idx]]),
-                 np.concatenate([done, buf.dones[idx]]))
+        batch = (
+            np.concatenate([s, buf.states[idx]]),
+            np.concatenate([a, buf.actions[idx]]),
+            np.concatenate([r, buf.rewards[idx]]),
+            np.concatenate([s2, buf.next_states[idx]]),
+            np.concatenate([done, buf.dones[idx]]),
+        )
         for j in range(0, len(idx) + 1, cfg.batch_size):
             k = slice(j, j + cfg.batch_size)
             self._update(*(x[k] for x in batch))
@@ -346,8 +366,7 @@ class WireFitLearner(Learner):
         target = td_target(r, done, q.max(1), q_all[n:].max(1), cfg)
         value, dq, du = wire_q_grad(u, q, a, cfg.smoothing, cfg.eps, cfg.qmax_grad)
         err = (value - target)[:, None]
-        self.net.backward([x[:n] for x in acts], u, du * err[..., None], dq * err,
-                          self._grad_views)
+        self.net.backward([x[:n] for x in acts], u, du * err[..., None], dq * err, self._grad_views)
         self.velocity *= cfg.momentum
         self._grad *= cfg.lr
         self.velocity -= self._grad
@@ -363,8 +382,11 @@ class WireFitLearner(Learner):
         bit-identically."""
         arrays = {"theta": self.net.theta, "velocity": self.velocity, **self.replay.arrays()}
         meta = {
-            "config": asdict(self.config), "state_dim": self.state_dim,
-            "action_dim": self.action_dim, "seed": self.seed, "updates": self.updates,
+            "config": asdict(self.config),
+            "state_dim": self.state_dim,
+            "action_dim": self.action_dim,
+            "seed": self.seed,
+            "updates": self.updates,
             "rng": self.rng.bit_generator.state,
         }
         save_npz(path, self.kind, arrays, meta)
@@ -373,8 +395,9 @@ class WireFitLearner(Learner):
     def restore(cls, arrays: dict[str, np.ndarray], meta: dict, where: str) -> WireFitLearner:
         """Rebuild a learner from :meth:`save` output; ``where`` names the file in errors."""
         try:
-            config = WireFitConfig(**{k: tuple(v) if isinstance(v, list) else v
-                                      for k, v in meta["config"].items()})
+            config = WireFitConfig(
+                **{k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}
+            )
             learner = cls(meta["state_dim"], meta["action_dim"], config, meta["seed"])
             theta, velocity = arrays["theta"], arrays["velocity"]
             learner.rng.bit_generator.state = meta["rng"]
@@ -382,8 +405,10 @@ class WireFitLearner(Learner):
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"{where}: bad wirefit checkpoint ({e!r})") from e
         if theta.shape != learner.net.theta.shape or velocity.shape != theta.shape:
-            raise CheckpointError(f"{where}: weights have shape {theta.shape}, the config needs "
-                                  f"{learner.net.theta.shape}")
+            raise CheckpointError(
+                f"{where}: weights have shape {theta.shape}, the config needs "
+                f"{learner.net.theta.shape}"
+            )
         learner.net.theta[:] = theta
         learner.velocity[:] = velocity
         learner.replay.restore(arrays, where)
