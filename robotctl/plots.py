@@ -35,7 +35,7 @@ def learning_curve(summaries: Mapping[str, dict], path: Path, *, title: str = ""
     top.grid(alpha=0.3)
     top.legend()
     top.set_title(title)
-    bottom.set_ylabel("P(random action)")
+    bottom.set_ylabel("P(exploratory action)")
     bottom.set_xlabel("episode")
     bottom.set_ylim(0, 1)
     bottom.grid(alpha=0.3)

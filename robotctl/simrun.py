@@ -19,7 +19,7 @@ import numpy as np
 
 from drivers.base import open_driver
 from robotctl.config import RunConfig
-from robotctl.explore import make_explorer
+from robotctl.explore import ExploreConfig, make_explorer
 from robotctl.learners import make_learner
 from robotctl.learning import LearnerThread
 from robotctl.loop import Controller, EpisodeResult
@@ -94,7 +94,9 @@ def run_sim(
             config=_learner_config(run),
             seed=int(learner_seed.generate_state(1)[0]),
         )
-        explorer = make_explorer(run.config.explore, learner=run.learner)
+        # The random baseline acts uniformly at random by itself: nothing to explore on top.
+        explore = ExploreConfig(mode="none") if run.learner == "random" else run.config.explore
+        explorer = make_explorer(explore, learner=run.learner)
         with LearnerThread(learner, lockstep=run.clock == "lockstep") as thread:
             controller = Controller(
                 driver=driver,

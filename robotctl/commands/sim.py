@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / f"{args.task}-{args.learner}-seed{args.seed}"
     config = load_config(args.config)
     runs = {args.learner: out}
-    if args.baseline:
+    if args.baseline and args.baseline != args.learner:
         runs[args.baseline] = out / f"baseline-{args.baseline}"
     summaries = {}
     for learner, folder in runs.items():
