@@ -32,7 +32,7 @@ class GatedLearner(Learner):
         return tuple(self.seen)
 
     def save(self, path):
-        raise NotImplementedError
+        """A fake has nothing worth keeping."""
 
 
 class FailingLearner(GatedLearner):

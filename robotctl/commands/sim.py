@@ -76,14 +76,15 @@ def run(args: argparse.Namespace) -> int:
     learning_curve(
         summaries, out / "learning_curve.png", title=f"{args.task}, seed {args.seed}, {args.clock}"
     )
-    main = summaries[args.learner]
-    n = len(main["episodes"])
-    timing = json.loads((out / "timing.json").read_text())
-    print(
-        f"{args.learner}: mean final distance over episodes {max(1, n - 4)}-{n}: "
-        f"{tail_mean(main, max(1, n - 4), n):.4f}; {main['experiences_learned']}/"
-        f"{main['experiences_offered']} experiences learned; "
-        f"{timing['cpu_ms_per_step']:.2f} ms CPU per step; {main['wall_s']:.1f} s"
-    )
+    first = max(1, args.episodes - 4)
+    for learner, folder in runs.items():
+        summary = summaries[learner]
+        timing = json.loads((folder / "timing.json").read_text())
+        print(
+            f"{learner}: mean final distance over episodes {first}-{args.episodes}: "
+            f"{tail_mean(summary, first, args.episodes):.4f}; {summary['experiences_learned']}/"
+            f"{summary['experiences_offered']} experiences learned; "
+            f"{timing['cpu_ms_per_step']:.2f} ms CPU per step; {summary['wall_s']:.1f} s"
+        )
     print(f"wrote {out}/summary.json, learning_curve.png, checkpoint.npz")
     return 0
