@@ -1,6 +1,7 @@
-"""Atomic ``.npz`` checkpoints: arrays plus a JSON header naming the kind of object saved.
+"""Atomic files: ``.npz`` checkpoints (arrays plus a JSON header naming the kind of object saved)
+and JSON records.
 
-A checkpoint is written to a temporary file in the same folder, flushed to disk and renamed over
+Every file is written to a temporary file in the same folder, flushed to disk and renamed over
 the target, so a crash leaves either the old file or the new one, never half of one.
 """
 
@@ -10,8 +11,9 @@ import json
 import os
 import tempfile
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -20,21 +22,31 @@ from robotctl.errors import CheckpointError
 _HEADER = "__header__"
 
 
-def save_npz(path: Path, kind: str, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
-    """Write ``arrays`` and ``meta`` (JSON-serialisable) as a checkpoint of ``kind`` at ``path``."""
+def atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+    """Create or replace ``path`` with what ``write`` writes to a binary file, atomically."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    header = np.frombuffer(json.dumps({"kind": kind, "meta": meta}).encode(), dtype=np.uint8)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, **{_HEADER: header}, **arrays)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` as indented JSON to ``path``, atomically."""
+    atomic_write(path, lambda f: f.write((json.dumps(data, indent=1) + "\n").encode()))
+
+
+def save_npz(path: Path, kind: str, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+    """Write ``arrays`` and ``meta`` (JSON-serialisable) as a checkpoint of ``kind`` at ``path``."""
+    header = np.frombuffer(json.dumps({"kind": kind, "meta": meta}).encode(), dtype=np.uint8)
+    atomic_write(path, lambda f: np.savez(f, **{_HEADER: header}, **arrays))
 
 
 def load_npz(path: Path, kind: str | None = None) -> tuple[str, dict[str, np.ndarray], dict]:

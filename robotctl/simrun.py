@@ -8,7 +8,6 @@ seed gives the same summary, apart from ``wall_s``.
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections.abc import Callable
@@ -18,12 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from drivers.base import open_driver
+from robotctl.checkpoint import write_json
 from robotctl.config import RunConfig
+from robotctl.errors import ConfigError
 from robotctl.explore import ExploreConfig, make_explorer
 from robotctl.learners import make_learner
 from robotctl.learning import LearnerThread
 from robotctl.loop import Controller, EpisodeResult
-from robotctl.tasks import CentreTask, Task
+from robotctl.tasks import TASKS, CentreTask, Task
 from robotctl.vision import ColourClassifier
 from sim_backend.camera import CeilingRenderer, Lighting
 
@@ -51,7 +52,7 @@ def _learner_config(run: SimRun):
 def make_task(run: SimRun, image_size: tuple[int, int]) -> Task:
     if run.task == "centre":
         return CentreTask(run.config.centre, image_size)
-    raise ValueError(f"unknown task {run.task!r}")
+    raise ConfigError(f"unknown task {run.task!r}, expected one of {TASKS}")
 
 
 def calibrate_from_renderer(
@@ -75,12 +76,34 @@ def calibrate_from_renderer(
 def run_sim(
     run: SimRun, out: Path | None = None, on_episode: Callable[[EpisodeResult], None] | None = None
 ) -> dict:
-    """Run ``run`` and return its summary; with ``out``, also write summary.json, timing.json
-    and checkpoint.npz there."""
+    """Run ``run`` and return its summary.
+
+    With ``out``, summary.json is rewritten (atomically) after every episode, with
+    ``"complete": false`` until the last one, and timing.json and checkpoint.npz are written when
+    the run ends, also when it ends early (Ctrl-C, SIGTERM, an error): what was recorded stays.
+    """
     if run.clock not in CLOCKS:
-        raise ValueError(f"clock must be one of {CLOCKS}, got {run.clock!r}")
+        raise ConfigError(f"clock must be one of {CLOCKS}, got {run.clock!r}")
     learner_seed, loop_seed = np.random.SeedSequence(run.seed).spawn(2)
     wall0 = time.monotonic()
+    results: list[EpisodeResult] = []
+
+    def summary(thread: LearnerThread) -> dict:
+        return {
+            "task": run.task,
+            "learner": run.learner,
+            "seed": run.seed,
+            "clock": run.clock,
+            "wall_s": round(time.monotonic() - wall0, 3),
+            "complete": len(results) == run.episodes,
+            "experiences_offered": thread.offered,
+            "experiences_learned": thread.learned,
+            "experiences_dropped": thread.dropped,
+            "steps": sum(e.steps for e in results),
+            "config": asdict(run.config),
+            "episodes": [e.to_json() for e in results],
+        }
+
     with open_driver(
         f"sim://{run.task}?seed={run.seed}", realtime=run.clock == "realtime"
     ) as driver:
@@ -97,48 +120,41 @@ def run_sim(
         # The random baseline acts uniformly at random by itself: nothing to explore on top.
         explore = ExploreConfig(mode="none") if run.learner == "random" else run.config.explore
         explorer = make_explorer(explore, learner=run.learner)
-        with LearnerThread(learner, lockstep=run.clock == "lockstep") as thread:
-            controller = Controller(
-                driver=driver,
-                camera=camera,
-                classifier=classifier,
-                task=task,
-                learner=thread,
-                explorer=explorer,
-                clock=driver.clock,
-                rng=np.random.default_rng(loop_seed),
-                config=run.config.loop,
-            )
-            cpu0 = time.process_time()
-            episodes = controller.run(run.episodes, on_episode)
+        thread = LearnerThread(learner, lockstep=run.clock == "lockstep")
+        controller = Controller(
+            driver=driver,
+            camera=camera,
+            classifier=classifier,
+            task=task,
+            learner=thread,
+            explorer=explorer,
+            clock=driver.clock,
+            rng=np.random.default_rng(loop_seed),
+            config=run.config.loop,
+        )
+
+        def record(e: EpisodeResult) -> None:
+            results.append(e)
+            if out is not None:
+                write_json(out / "summary.json", summary(thread))
+            if on_episode is not None:
+                on_episode(e)
+
+        cpu0 = time.process_time()
+        try:
+            with thread:
+                controller.run(run.episodes, record)
+        finally:
             cpu = time.process_time() - cpu0
-        offered, learned = thread.offered, thread.learned
-    wall = time.monotonic() - wall0
-    summary = {
-        "task": run.task,
-        "learner": run.learner,
-        "seed": run.seed,
-        "clock": run.clock,
-        "wall_s": round(wall, 3),
-        "experiences_offered": offered,
-        "experiences_learned": learned,
-        "experiences_dropped": offered - learned,
-        "steps": controller.steps,
-        "config": asdict(run.config),
-        "episodes": [e.to_json() for e in episodes],
-    }
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-        timing = {
-            "wall_s": wall,
-            "cpu_s": cpu,
-            "steps": controller.steps,
-            "cpu_ms_per_step": 1000 * cpu / max(1, controller.steps),
-        }
-        (out / "timing.json").write_text(json.dumps(timing, indent=1) + "\n")
-        learner.save(out / "checkpoint.npz")
-    return summary
+            if out is not None:  # the learner thread has stopped: its model and counts are final
+                write_json(out / "summary.json", summary(thread))
+                steps = controller.steps
+                write_json(out / "timing.json", {
+                    "wall_s": time.monotonic() - wall0, "cpu_s": cpu, "steps": steps,
+                    "cpu_ms_per_step": 1000 * cpu / max(1, steps),
+                })
+                learner.save(out / "checkpoint.npz")
+    return summary(thread)
 
 
 def tail_mean(summary: dict, first: int, last: int) -> float:

@@ -96,3 +96,34 @@ def test_bad_config_is_one_line_error(tmp_path, capsys, text, match):
     assert main(["sim", "--config", str(cfg), "--out", str(tmp_path / "x")]) == 1
     err = capsys.readouterr().err.strip()
     assert match in err and str(cfg) in err and "\n" not in err
+
+
+def test_sigterm_mid_run_stops_cleanly_and_keeps_what_was_recorded(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "term"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "robotctl.cli", "sim", "--episodes", "200", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=Path(__file__).resolve().parents[1], env={**os.environ, "PYTHONPATH": "."},
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "summary.json").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert (out / "summary.json").exists(), "no episode finished within 60 s"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143
+    assert err.strip().splitlines()[-1] == "robotctl sim: terminated; motors stopped"
+    assert "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is False and 1 <= len(summary["episodes"]) < 200
+    assert summary["experiences_learned"] >= sum(e["steps"] for e in summary["episodes"])
+    load_checkpoint(out / "checkpoint.npz")
