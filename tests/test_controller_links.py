@@ -3,6 +3,8 @@ and rendered I420 frames replayed from files, through the real classifier and le
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -42,13 +44,20 @@ def controller(driver, camera, classifier, thread, steps=6):
     )
 
 
-def test_stop_and_go_on_a_serial_robot_with_replayed_frames(frames):
+@contextlib.contextmanager
+def serial_robot(frames):
+    """A Khepera emulator on a pty, its driver, a replay camera and a running learner thread,
+    wired into a Controller; yields (emulator, controller, learner thread)."""
     folder, classifier = frames
-    learner = make_learner("wirefit", 2, 2, seed=0)
     with KheperaEmulator() as emu, open_driver(emu.url(timeout_s=0.5)) as driver, \
             ReplayCamera(folder, loop=True, size=(320, 240)) as camera, \
-            LearnerThread(learner, lockstep=False) as thread:
-        results = controller(driver, camera, classifier, thread).run(2)
+            LearnerThread(make_learner("wirefit", 2, 2, seed=0), lockstep=False) as thread:
+        yield emu, controller(driver, camera, classifier, thread), thread
+
+
+def test_stop_and_go_on_a_serial_robot_with_replayed_frames(frames):
+    with serial_robot(frames) as (emu, ctl, thread):
+        results = ctl.run(2)
     assert [r.steps for r in results] == [6, 6]
     assert all(0 < r.final_distance < 0.5 for r in results)
     assert thread.offered == 12 and thread.learned + thread.dropped == 12
@@ -61,11 +70,9 @@ def test_stop_and_go_on_a_serial_robot_with_replayed_frames(frames):
 
 
 def test_lost_link_ends_the_run_with_a_driver_error_naming_the_port(frames):
-    folder, classifier = frames
-    learner = make_learner("wirefit", 2, 2, seed=0)
-    with KheperaEmulator() as emu, open_driver(emu.url(timeout_s=0.5)) as driver, \
-            ReplayCamera(folder, loop=True, size=(320, 240)) as camera, \
-            LearnerThread(learner, lockstep=False) as thread:
-        emu.inject(Fault("hangup", letter="N"))
+    with serial_robot(frames) as (emu, ctl, _):
+        # the robot goes away after the first episode, at the next sensor read
         with pytest.raises(DriverDisconnected, match=emu.path):
-            controller(driver, camera, classifier, thread).run(1)
+            ctl.run(3, on_episode=lambda e: emu.inject(Fault("hangup", letter="N")))
+        assert emu.hung_up
+        assert emu.lines("D")[-1] == "D,0,0"  # it had stopped after its last action
