@@ -74,5 +74,5 @@ def test_lost_link_ends_the_run_with_a_driver_error_naming_the_port(frames):
         # the robot goes away after the first episode, at the next sensor read
         with pytest.raises(DriverDisconnected, match=emu.path):
             ctl.run(3, on_episode=lambda e: emu.inject(Fault("hangup", letter="N")))
-        assert emu.hung_up
+        assert emu.hung_up.is_set()
         assert emu.lines("D")[-1] == "D,0,0"  # it had stopped after its last action
