@@ -21,35 +21,17 @@ import cv2
 import numpy as np
 
 from robotctl.vision import ColourClassifier
-from sim_backend.camera import CeilingPatch, CeilingRenderer, Lighting, PinholeCamera
+from sim_backend.camera import CeilingRenderer, Lighting
+from sim_backend.scenarios import SCENARIOS
 
-CAM = PinholeCamera()
-RADIUS = 0.12
-PATCHES = [
-    CeilingPatch("red", (2.0, 2.0), RADIUS, (170, 40, 40)),
-    CeilingPatch("green", (2.3, 2.1), RADIUS, (40, 150, 60)),
-    CeilingPatch("blue", (1.7, 1.9), RADIUS, (40, 60, 170)),
-    CeilingPatch("yellow", (2.1, 2.4), RADIUS, (170, 160, 40)),
-    CeilingPatch("magenta", (1.9, 1.6), RADIUS, (160, 40, 150)),
-]
-
-
-def poses_in_view(renderer: CeilingRenderer, n: int, rng: np.random.Generator) -> list:
-    margin = RADIUS * CAM.fx / CAM.ceiling_height_m + 3
-    out = []
-    while len(out) < n:
-        pose = (2.0 + rng.uniform(-0.25, 0.25), 2.0 + rng.uniform(-0.25, 0.25),
-                rng.uniform(-math.pi, math.pi))
-        if all(margin < u < CAM.width - 1 - margin and margin < v < CAM.height - 1 - margin
-               for u, v in renderer.true_centres(pose).values()):
-            out.append(pose)
-    return out
+SCENE = SCENARIOS["colours"]
+PATCHES = SCENE.patches
 
 
 def calibrate(renderer: CeilingRenderer, rng: np.random.Generator) -> ColourClassifier:
     """Gains 0.9..1.1 and gradients up to 0.1 at six poses (as tests/test_colour_classifier.py)."""
     parts: dict[str, list[np.ndarray]] = {}
-    for pose in poses_in_view(renderer, 6, rng):
+    for pose in renderer.poses_in_view(6, rng, around=(2.0, 2.0)):
         for gain in (0.9, 1.0, 1.1):
             for gradient in ((0.0, 0.0), (0.1, -0.1), (-0.1, 0.1)):
                 for name, s in renderer.sample_patches(pose, Lighting(gain, gradient)).items():
@@ -100,11 +82,11 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
-    renderer = CeilingRenderer(CAM, PATCHES, seed=args.seed)
+    renderer = CeilingRenderer(SCENE.camera, PATCHES, seed=args.seed)
     clf = calibrate(renderer, rng)
     boxes = opencv_ranges(clf)
     lights = [Lighting(g, gr) for g in (0.75, 1.0, 1.25) for gr in ((0.3, 0.2), (-0.3, 0.2))]
-    poses = poses_in_view(renderer, args.frames, rng)
+    poses = renderer.poses_in_view(args.frames, rng, around=(2.0, 2.0))
 
     frames, render_us = [], []
     for i, pose in enumerate(poses):

@@ -202,6 +202,27 @@ class CeilingRenderer:
         """Projected disc centres (u, v), pixels, of every patch (off-image ones included)."""
         return {p.name: self.camera.project(pose, p.centre_m) for p in self.patches}
 
+    def poses_in_view(
+        self, n: int, rng: np.random.Generator, *, around: tuple[float, float],
+        spread_m: float = 0.25, margin_px: float = 3.0,
+    ) -> list[tuple[float, float, float]]:
+        """``n`` random poses within ``spread_m`` of ``around`` (any heading) from which every
+        patch lies wholly inside the image, ``margin_px`` clear of its border."""
+        cam = self.camera
+        out: list[tuple[float, float, float]] = []
+        while len(out) < n:
+            pose = (around[0] + rng.uniform(-spread_m, spread_m),
+                    around[1] + rng.uniform(-spread_m, spread_m), rng.uniform(-math.pi, math.pi))
+            if all(
+                r < u < cam.width - 1 - r and r < v < cam.height - 1 - r
+                for p in self.patches
+                for (u, v), r in [(cam.project(pose, p.centre_m),
+                                   p.radius_m * max(cam.fx, cam.fy) / cam.ceiling_height_m
+                                   + margin_px)]
+            ):
+                out.append(pose)
+        return out
+
     def sample_patches(self, pose: tuple[float, float, float], lighting: Lighting | None = None,
                        margin_px: float = 1.5) -> dict[str, np.ndarray]:
         """``(N, 3)`` uint8 (Y, U, V) samples of the chroma pixels well inside each visible patch.

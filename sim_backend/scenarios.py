@@ -38,4 +38,19 @@ SCENARIOS: dict[str, Scenario] = {
         camera=PinholeCamera(ceiling_height_m=2.0),
         start=(2.0, 1.5, 0.0),
     ),
+    # five landmarks of distinct hues around the middle of the room's ceiling (vision benchmarks
+    # and tests; multi-landmark tasks)
+    "colours": Scenario(
+        robot=THYMIO2,
+        width_m=4.0,
+        height_m=4.0,
+        patches=(
+            CeilingPatch("red", (2.0, 2.0), 0.12, (170, 40, 40)),
+            CeilingPatch("green", (2.3, 2.1), 0.12, (40, 150, 60)),
+            CeilingPatch("blue", (1.7, 1.9), 0.12, (40, 60, 170)),
+            CeilingPatch("yellow", (2.1, 2.4), 0.12, (170, 160, 40)),
+            CeilingPatch("magenta", (1.9, 1.6), 0.12, (160, 40, 150)),
+        ),
+        start=(2.0, 2.0, 0.0),
+    ),
 }

@@ -12,32 +12,18 @@ from robotctl.errors import CalibrationError
 from robotctl.vision import ColourClassifier
 from robotctl.vision.colour import chroma_pixels, yuv_to_hsv
 from robotctl.vision.lut import cell_representatives
-from sim_backend.camera import CeilingPatch, CeilingRenderer, Lighting, PinholeCamera
+from sim_backend.camera import CeilingRenderer, Lighting
+from sim_backend.scenarios import SCENARIOS
 
-CAM = PinholeCamera()
-RADIUS = 0.12
-PATCHES = [
-    CeilingPatch("red", (2.0, 2.0), RADIUS, (170, 40, 40)),
-    CeilingPatch("green", (2.3, 2.1), RADIUS, (40, 150, 60)),
-    CeilingPatch("blue", (1.7, 1.9), RADIUS, (40, 60, 170)),
-    CeilingPatch("yellow", (2.1, 2.4), RADIUS, (170, 160, 40)),
-    CeilingPatch("magenta", (1.9, 1.6), RADIUS, (160, 40, 150)),
-]
+SCENE = SCENARIOS["colours"]
+CAM = SCENE.camera
+PATCHES = SCENE.patches
 NAMES = tuple(p.name for p in PATCHES)
 
 
 def poses_in_view(renderer: CeilingRenderer, n: int, seed: int) -> list[tuple[float, float, float]]:
     """``n`` random poses from which every patch is wholly inside the image."""
-    rng = np.random.default_rng(seed)
-    margin = RADIUS * CAM.fx / CAM.ceiling_height_m + 3
-    out = []
-    while len(out) < n:
-        pose = (2.0 + rng.uniform(-0.25, 0.25), 2.0 + rng.uniform(-0.25, 0.25),
-                rng.uniform(-math.pi, math.pi))
-        if all(margin < u < CAM.width - 1 - margin and margin < v < CAM.height - 1 - margin
-               for u, v in renderer.true_centres(pose).values()):
-            out.append(pose)
-    return out
+    return renderer.poses_in_view(n, np.random.default_rng(seed), around=(2.0, 2.0))
 
 
 def calibration_samples(renderer: CeilingRenderer) -> dict[str, np.ndarray]:
