@@ -17,6 +17,8 @@ from typing import Protocol
 
 import numpy as np
 
+from robotctl.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class Experience:
@@ -50,6 +52,14 @@ class WirePolicy(Policy, Protocol):
     def wires(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Wire actions ``(n, action_dim)`` and values ``(n,)`` in ``state``."""
         ...
+
+
+def check_dims(kind: str, state_dim: int, action_dim: int) -> None:
+    """Raise ConfigError unless both dimensions are at least 1; ``kind`` names the learner."""
+    if state_dim < 1 or action_dim < 1:
+        raise ConfigError(
+            f"{kind}: state_dim and action_dim must be >= 1, got {state_dim} and {action_dim}"
+        )
 
 
 class Learner(ABC):

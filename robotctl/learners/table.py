@@ -18,7 +18,7 @@ import numpy as np
 
 from robotctl.checkpoint import save_npz
 from robotctl.errors import CheckpointError, ConfigError
-from robotctl.learners.base import Experience, Learner
+from robotctl.learners.base import Experience, Learner, check_dims
 
 
 @dataclass(frozen=True)
@@ -125,10 +125,7 @@ class RasterLearner(Learner):
     def __init__(
         self, state_dim: int, action_dim: int, config: RasterConfig | None = None, seed: int = 0
     ) -> None:
-        if state_dim < 1 or action_dim < 1:
-            raise ConfigError(
-                f"raster: state_dim and action_dim must be >= 1, got {state_dim} and {action_dim}"
-            )
+        check_dims("raster", state_dim, action_dim)
         self.config = cfg = config if config is not None else RasterConfig()
         self.state_dim, self.action_dim, self.seed = state_dim, action_dim, seed
         self.states = Raster(

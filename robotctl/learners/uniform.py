@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from robotctl.checkpoint import save_npz
-from robotctl.errors import CheckpointError, ConfigError
-from robotctl.learners.base import Experience, Learner
+from robotctl.errors import CheckpointError
+from robotctl.learners.base import Experience, Learner, check_dims
 
 
 class UniformPolicy:
@@ -40,10 +40,7 @@ class UniformLearner(Learner):
     kind = "random"
 
     def __init__(self, state_dim: int, action_dim: int, seed: int = 0) -> None:
-        if state_dim < 1 or action_dim < 1:
-            raise ConfigError(
-                f"random: state_dim and action_dim must be >= 1, got {state_dim} and {action_dim}"
-            )
+        check_dims("random", state_dim, action_dim)
         self.state_dim, self.action_dim, self.seed = state_dim, action_dim, seed
         self.rng = np.random.default_rng(seed)
         self._policy = UniformPolicy(action_dim, self.rng)

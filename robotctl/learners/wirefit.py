@@ -35,7 +35,7 @@ import numpy as np
 
 from robotctl.checkpoint import save_npz
 from robotctl.errors import CheckpointError, ConfigError
-from robotctl.learners.base import Experience, Learner
+from robotctl.learners.base import Experience, Learner, check_dims
 from robotctl.learners.replay import REPLAY_MODES, ReplayBuffer
 
 QMAX_GRADS = ("exact", "skip")
@@ -321,10 +321,7 @@ class WireFitLearner(Learner):
     def __init__(
         self, state_dim: int, action_dim: int, config: WireFitConfig | None = None, seed: int = 0
     ) -> None:
-        if state_dim < 1 or action_dim < 1:
-            raise ConfigError(
-                f"wirefit: state_dim and action_dim must be >= 1, got {state_dim} and {action_dim}"
-            )
+        check_dims("wirefit", state_dim, action_dim)
         self.config = cfg = config if config is not None else WireFitConfig()
         self.state_dim, self.action_dim, self.seed = state_dim, action_dim, seed
         self.rng = np.random.default_rng(seed)
