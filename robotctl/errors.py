@@ -9,6 +9,7 @@ may use it without depending on the controller.
     ├── ConfigError(ValueError)          malformed configuration or command-line value
     ├── CalibrationError(ValueError)     unusable colour samples or classifier file
     ├── CheckpointError                  missing or corrupt learner checkpoint
+    ├── StoreError                       run.db unreadable, of another schema, or failing to write
     └── DriverError                      anything on a robot link
         ├── DriverNotFound(LookupError)  bus, service, node or device missing
         ├── DriverTimeout(TimeoutError)  no (valid) reply in time
@@ -31,6 +32,10 @@ class CalibrationError(RobotctlError, ValueError):
 
 class CheckpointError(RobotctlError):
     """A learner checkpoint is missing, corrupt or of another kind."""
+
+
+class StoreError(RobotctlError):
+    """A run store cannot be opened, read or written; the message names the file."""
 
 
 class DriverError(RobotctlError):
