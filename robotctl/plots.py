@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -19,8 +20,16 @@ def _pyplot():
     return plt
 
 
+def _or_nan(value: float | None) -> float:
+    return math.nan if value is None else float(value)
+
+
 def learning_curve(summaries: Mapping[str, dict], path: Path, *, title: str = "") -> None:
-    """Final distance per episode (top) and exploration probability (bottom), one line per run."""
+    """Final distance per episode (top) and exploration probability (bottom), one line per run.
+
+    Each summary holds ``episodes``, dicts with ``index`` and ``final_distance``, and
+    ``explore_p`` if known; a null (None) or NaN value is a gap in its line.
+    """
     plt = _pyplot()
     fig, (top, bottom) = plt.subplots(
         2, 1, sharex=True, figsize=(7, 5.5), gridspec_kw={"height_ratios": [3, 1.3]}
@@ -28,8 +37,9 @@ def learning_curve(summaries: Mapping[str, dict], path: Path, *, title: str = ""
     for label, summary in summaries.items():
         episodes = summary["episodes"]
         x = [e["index"] + 1 for e in episodes]
-        top.plot(x, [e["final_distance"] for e in episodes], marker="o", ms=3, label=label)
-        bottom.plot(x, [e["explore_p"] for e in episodes], label=label)
+        top.plot(x, [_or_nan(e["final_distance"]) for e in episodes], marker="o", ms=3,
+                 label=label)
+        bottom.plot(x, [_or_nan(e.get("explore_p")) for e in episodes], label=label)
     top.set_ylabel("final distance (normalised)")
     top.set_ylim(bottom=0)
     top.grid(alpha=0.3)
@@ -66,7 +76,7 @@ def value_surface(
     ax.set_ylabel("right wheel")
     ax.set_aspect("equal")
     ax.legend(loc="upper left", fontsize=8)
-    ax.set_title(title or f"Q at state ({state[0]:.2f}, {state[1]:.2f})")
+    ax.set_title(title or f"Q at state ({', '.join(f'{x:.2f}' for x in state)})")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -1,6 +1,7 @@
 """Calibration samples from image files, and ``robotctl calibrate`` end to end."""
 
 import math
+import os
 
 import cv2
 import numpy as np
@@ -9,9 +10,18 @@ import pytest
 from robotctl.cli import main
 from robotctl.errors import CalibrationError
 from robotctl.vision import ColourClassifier
-from robotctl.vision.calibrate import read_frame, read_mask, samples_in_mask, samples_in_rect
+from robotctl.vision.calibrate import (
+    SPLIT_LIMIT,
+    check_one_colour,
+    read_frame,
+    read_mask,
+    samples_in_mask,
+    samples_in_rect,
+    two_colour_split,
+)
 from robotctl.vision.colour import chroma_pixels
 from sim_backend.camera import CeilingPatch, CeilingRenderer, Lighting, PinholeCamera
+from sim_backend.scenarios import SCENARIOS
 
 CAM = PinholeCamera()
 PATCHES = [
@@ -152,3 +162,148 @@ def test_calibrate_command_bad_input_is_one_line_and_exit_1(tmp_path, renderer, 
     assert err.startswith("robotctl calibrate: error: ") and "\n" not in err
     assert message in err
     assert not (tmp_path / "o.npz").exists()
+
+
+# -- refusals: --out, samples of two colours, raw frames of the wrong size -----------------------
+SCENE = SCENARIOS["colours"]
+SCENE_NAMES = tuple(p.name for p in SCENE.patches)
+
+
+@pytest.fixture(scope="module")
+def scene() -> CeilingRenderer:
+    return CeilingRenderer(SCENE.camera, SCENE.patches, seed=3)
+
+
+def calibrate_fails(argv, capsys) -> str:
+    """Run ``robotctl calibrate argv``; it must exit 1 with one line on stderr, returned."""
+    assert main(["calibrate", *map(str, argv)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("robotctl calibrate: error: ") and "\n" not in err
+    return err
+
+
+def rect_samples(renderer, pose, name, lighting=None, half=12) -> np.ndarray:
+    u, v = renderer.true_centres(pose)[name]
+    frame = renderer.render(pose, lighting)
+    return samples_in_rect(frame, (round(u) - half, round(v) - half, 2 * half, 2 * half))
+
+
+@pytest.mark.parametrize("how", ["same", "dotted", "symlink", "hardlink", "mask"])
+def test_calibrate_refuses_to_overwrite_an_input(tmp_path, renderer, capsys, how, monkeypatch):
+    write_png(tmp_path / "a.png", renderer.render(POSE))
+    mask = np.zeros((CAM.height, CAM.width), np.uint8)
+    mask[100:140, 140:180] = 255
+    cv2.imwrite(str(tmp_path / "m.png"), mask)
+    before = {p: p.read_bytes() for p in (tmp_path / "a.png", tmp_path / "m.png")}
+    monkeypatch.chdir(tmp_path)
+    out = {"same": "a.png", "dotted": f"../{tmp_path.name}/a.png", "symlink": "link.png",
+           "hardlink": "hard.png", "mask": "m.png"}[how]
+    if how == "symlink":
+        (tmp_path / "link.png").symlink_to(tmp_path / "a.png")
+    if how == "hardlink":
+        os.link(tmp_path / "a.png", tmp_path / "hard.png")
+    err = calibrate_fails(["--image", "a.png", f"--rect={rect_inside(renderer, POSE, 'red')}",
+                           "--mask", "red=m.png", "--out", out], capsys)
+    named = "m.png" if how == "mask" else "a.png"
+    assert f"--out {out}: is the input {named}" in err
+    assert {p: p.read_bytes() for p in before} == before
+
+
+def test_calibrate_refuses_out_in_a_missing_folder_before_reading(tmp_path, renderer, capsys):
+    write_png(tmp_path / "a.png", renderer.render(POSE))
+    out = tmp_path / "typo" / "colours.npz"
+    rect = f"--rect={rect_inside(renderer, POSE, 'red')}"
+    err = calibrate_fails(["--image", tmp_path / "a.png", rect, "--out", out], capsys)
+    assert f"folder {tmp_path / 'typo'} does not exist" in err
+    assert not (tmp_path / "typo").exists()
+    # checked before any image is read
+    err = calibrate_fails(["--image", tmp_path / "missing.png", rect, "--out", out], capsys)
+    assert "typo does not exist" in err
+    err = calibrate_fails(["--image", tmp_path / "a.png", rect, "--out", tmp_path], capsys)
+    assert "is a folder" in err
+
+
+def test_two_colours_under_one_name_are_refused_naming_the_regions(tmp_path, scene, capsys):
+    pose = SCENE.start
+    write_png(tmp_path / "a.png", scene.render(pose))
+    red, green = (rect_inside(scene, pose, n) for n in ("red", "green"))
+    green_as_red = "red=" + green.split("=")[1]
+    err = calibrate_fails(["--image", tmp_path / "a.png", f"--rect={red}",
+                           f"--rect={green_as_red}", "--out", tmp_path / "o.npz"], capsys)
+    assert "colour 'red': the samples hold two colours" in err
+    assert f"--rect {red} is the first" in err and f"--rect {green_as_red} the second" in err
+    assert "one colour per name" in err
+    # one rectangle over the red and the green patch (and the ceiling between them)
+    (ur, vr), (ug, vg) = (scene.true_centres(pose)[n] for n in ("red", "green"))
+    x0, y0 = round(min(ur, ug)) - 8, round(min(vr, vg)) - 8
+    both = f"red={x0},{y0},{round(abs(ur - ug)) + 16},{round(abs(vr - vg)) + 16}"
+    err = calibrate_fails(["--image", tmp_path / "a.png", f"--rect={both}",
+                           "--out", tmp_path / "o.npz"], capsys)
+    assert "colour 'red': the samples hold two colours" in err and f"{both} covers both" in err
+    assert not (tmp_path / "o.npz").exists()
+
+
+def test_every_pair_of_scene_colours_is_two_colours(scene):
+    pose = SCENE.start
+    samples = {n: rect_samples(scene, pose, n) for n in SCENE_NAMES}
+    for i, a in enumerate(SCENE_NAMES):
+        for b in SCENE_NAMES[i + 1:]:
+            _, _, separation = two_colour_split(np.concatenate([samples[a], samples[b]]))
+            assert separation > 1.5 * SPLIT_LIMIT, (a, b)
+            with pytest.raises(CalibrationError, match=f"colour '{a}'.*two colours"):
+                check_one_colour(a, [("x", samples[a]), ("y", samples[b])])
+    # a square half off the patch: a quarter of it is ceiling
+    u, v = scene.true_centres(pose)["red"]
+    rect = (round(u) - 2, round(v) - 12, 24, 24)
+    with pytest.raises(CalibrationError, match=r"grey s 0\.\d\d .*covers both"):
+        check_one_colour("red", [("half off", samples_in_rect(scene.render(pose), rect))])
+
+
+@pytest.mark.parametrize(("gains", "noise"), [((0.85, 1.15), 2.0), ((0.6, 1.3), 2.0),
+                                              ((0.4, 0.4), 6.0)])
+def test_one_colour_under_different_lighting_is_accepted(scene, gains, noise):
+    poses = scene.poses_in_view(2, np.random.default_rng(5), around=(2.0, 2.0))
+    for name in SCENE_NAMES:
+        regions = [(f"gain {g}", rect_samples(scene, p, name, Lighting(gain=g, noise_std=noise)))
+                   for p, g in zip(poses, gains, strict=True)]
+        check_one_colour(name, regions)
+        _, _, separation = two_colour_split(np.concatenate([s for _, s in regions]))
+        assert separation < SPLIT_LIMIT / 1.5, name
+
+
+def test_calibrate_accepts_one_colour_at_gains_085_and_115(tmp_path, scene, capsys):
+    poses = scene.poses_in_view(2, np.random.default_rng(5), around=(2.0, 2.0))
+    argv = []
+    for i, (pose, gain) in enumerate(zip(poses, (0.85, 1.15), strict=True)):
+        write_png(tmp_path / f"{i}.png", scene.render(pose, Lighting(gain=gain)))
+        argv += ["--image", tmp_path / f"{i}.png"]
+        argv += [f"--rect={rect_inside(scene, pose, n)}" for n in SCENE_NAMES]
+    assert main(["calibrate", *map(str, argv), "--out", str(tmp_path / "o.npz")]) == 0
+    assert ColourClassifier.load(tmp_path / "o.npz").names == SCENE_NAMES
+    assert "2 region(s)" in capsys.readouterr().out
+
+
+def test_raw_frame_of_transposed_size_is_refused(tmp_path, scene, capsys):
+    frame = scene.render(SCENE.start)
+    frame.tofile(tmp_path / "f.i420")
+    with pytest.raises(CalibrationError, match=r"f\.i420: read as 240x320, the rows do not line "
+                       r"up .*; is --size 240x320 right\? \(the bytes line up as a 320x240"):
+        read_frame(tmp_path / "f.i420", (240, 320))
+    with pytest.raises(CalibrationError, match="is --size 160x480 right"):
+        read_frame(tmp_path / "f.i420", (160, 480))
+    np.testing.assert_array_equal(read_frame(tmp_path / "f.i420", (320, 240)), frame)
+    # a frame without structure cannot tell a layout, and has nothing to mix up
+    np.full(frame.size, 128, np.uint8).tofile(tmp_path / "flat.yuv")
+    assert read_frame(tmp_path / "flat.yuv", (240, 320)).shape == (480, 240)
+    red = rect_inside(scene, SCENE.start, "red")
+    err = calibrate_fails(["--image", tmp_path / "f.i420", "--size", "240x320", f"--rect={red}",
+                           "--out", tmp_path / "o.npz"], capsys)
+    assert "f.i420: read as 240x320" in err and "is --size 240x320 right?" in err
+
+
+def test_calibrate_help_says_what_it_does_with_an_example(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["calibrate", "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "build a colour classifier" in out and "example: robotctl calibrate --image" in out

@@ -3,14 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import os
 import re
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
 from robotctl.errors import CalibrationError, ConfigError
 from robotctl.vision import ColourClassifier
-from robotctl.vision.calibrate import read_frame, read_mask, samples_in_mask, samples_in_rect
+from robotctl.vision.calibrate import (
+    check_one_colour,
+    read_frame,
+    read_mask,
+    samples_in_mask,
+    samples_in_rect,
+)
 
 HELP = "build a colour classifier from sample images and write it to a file"
 EXAMPLE = (
@@ -38,7 +46,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         f"{HELP}.\n\nEach --rect and --mask takes samples of a colour from the --image given "
         "before it;\na colour may be sampled in several images, and every colour sampled "
         "becomes one\nclass (at most 8). PNG/JPEG files are converted to I420 with OpenCV; "
-        "raw .yuv/.i420\nfiles are I420 bytes of --size."
+        "raw .yuv/.i420\nfiles are I420 bytes of --size. A colour whose samples hold two "
+        "colours, a raw\nframe whose rows do not line up at --size, and an --out that is an "
+        "input or in a\nmissing folder are refused."
     )
     p.set_defaults(steps=None)
     p.add_argument("--image", action=_InOrder, metavar="PATH",
@@ -54,7 +64,35 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--min-pixels", type=int, default=10, metavar="N",
                    help="fewest chroma pixels a colour needs for a centroid (default 10)")
     p.add_argument("--out", required=True, type=Path, metavar="PATH",
-                   help="classifier file to write (.npz)")
+                   help="classifier file to write (.npz); its folder must exist")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        if a.resolve() == b.resolve():
+            return True
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_out(out: Path, inputs: Iterable[Path], option: str = "--out") -> None:
+    """Refuse an output file that is one of ``inputs``, a folder, or in a folder that is missing.
+
+    A missing folder is refused, not created: it is more often a typo than a wish.
+
+    Raises:
+        ConfigError: the message names ``option``, the file and the folder or input.
+    """
+    folder = out.parent
+    if not folder.is_dir():
+        what = "is not a folder" if folder.exists() else "does not exist (create it first)"
+        raise ConfigError(f"{option} {out}: folder {folder} {what}")
+    if out.is_dir():
+        raise ConfigError(f"{option} {out}: is a folder; give a file name")
+    for path in inputs:
+        if _same_file(out, path):
+            raise ConfigError(f"{option} {out}: is the input {path}; writing would overwrite it")
 
 
 def _parse_size(text: str | None) -> tuple[int, int] | None:
@@ -66,10 +104,26 @@ def _parse_size(text: str | None) -> tuple[int, int] | None:
     return int(m[1]), int(m[2])
 
 
+def _inputs(steps: list[tuple[str, str]]) -> list[Path]:
+    """The image and mask files the steps read (malformed steps are left to :func:`collect`)."""
+    paths = []
+    for kind, text in steps:
+        if kind == "image":
+            paths.append(Path(text))
+        elif kind == "mask" and (m := _MASK.match(text)) is not None:
+            paths.append(Path(m[2]))
+    return paths
+
+
 def collect(steps: list[tuple[str, str]], size: tuple[int, int] | None
-            ) -> dict[str, list[np.ndarray]]:
-    """Samples per colour from the ordered --image/--rect/--mask steps."""
-    samples: dict[str, list[np.ndarray]] = {}
+            ) -> dict[str, list[tuple[str, np.ndarray]]]:
+    """Samples per colour from the ordered --image/--rect/--mask steps.
+
+    Returns:
+        colour name -> ``(label, (N, 3) Y, U, V samples)`` per region, the label naming the image
+        and the option, e.g. ``a.png --rect red=1,2,20,20``.
+    """
+    samples: dict[str, list[tuple[str, np.ndarray]]] = {}
     frame, image = None, None
     for kind, text in steps:
         if kind == "image":
@@ -90,7 +144,7 @@ def collect(steps: list[tuple[str, str]], size: tuple[int, int] | None
                 got = samples_in_mask(frame, read_mask(Path(m[2])))
         except CalibrationError as e:
             raise CalibrationError(f"{image}: --{kind} {text}: {e}") from e
-        samples.setdefault(m[1], []).append(got)
+        samples.setdefault(m[1], []).append((f"{image} --{kind} {text}", got))
     return samples
 
 
@@ -98,10 +152,14 @@ def run(args: argparse.Namespace) -> int:
     steps = args.steps or []
     if not any(kind == "image" for kind, _ in steps):
         raise ConfigError("give at least one --image with a --rect or --mask after it")
-    samples = collect(steps, _parse_size(args.size))
+    size = _parse_size(args.size)
+    check_out(args.out, _inputs(steps))
+    samples = collect(steps, size)
     if not samples:
         raise ConfigError("no --rect or --mask given: nothing to calibrate")
-    joined = {name: np.concatenate(parts) for name, parts in samples.items()}
+    for name, regions in samples.items():
+        check_one_colour(name, regions)
+    joined = {name: np.concatenate([s for _, s in regions]) for name, regions in samples.items()}
     clf = ColourClassifier.fit(joined, args.threshold, min_pixels=args.min_pixels)
     clf.save(args.out)
     for i, name in enumerate(clf.names):
