@@ -11,12 +11,14 @@ then the median and the worst seed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 from pathlib import Path
 
+from robotctl.build import build
+from robotctl.commands.sim import tail_mean
 from robotctl.config import load_config
-from robotctl.simrun import SimRun, run_sim, tail_mean
 
 
 def main() -> None:
@@ -34,7 +36,10 @@ def main() -> None:
         table[learner] = {}
         for seed in args.seeds:
             out = args.out / f"{learner}-seed{seed}"
-            summary = run_sim(SimRun("centre", learner, args.episodes, seed, config=config), out)
+            spec = dataclasses.replace(config.run, task="centre", learner=learner,
+                                       episodes=args.episodes, seed=seed)
+            with build(dataclasses.replace(config, run=spec), out=out, force=True) as run:
+                summary = run.execute()
             timing = json.loads((out / "timing.json").read_text())
             row = (tail_mean(summary, first, last), timing["cpu_ms_per_step"], summary["wall_s"])
             table[learner][seed] = row

@@ -12,6 +12,10 @@ shares: range validation, use-after-close, and the rule that ``close()`` stops t
 Failures raise subclasses of :class:`robotctl.errors.DriverError` naming the link.
 
 A camera is anything with ``capture() -> Frame`` and ``close()`` (:class:`Camera`).
+
+A simulator's driver also offers :class:`Simulation` through :attr:`Driver.simulation` (its own
+clock and camera, placing the robot, ground-truth colour samples); a real robot's is ``None``. That
+one declared attribute is how the controller tells them apart.
 """
 
 from __future__ import annotations
@@ -20,13 +24,17 @@ import importlib
 import logging
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol, Self
+from typing import TYPE_CHECKING, Any, Protocol, Self
 from urllib.parse import parse_qsl, urlsplit
 
 import numpy as np
 
 from robotctl.errors import ConfigError, DriverError
+
+if TYPE_CHECKING:
+    from robotctl.clock import Clock
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +119,40 @@ class Camera(Protocol):
     def close(self) -> None: ...
 
 
+Pose = tuple[float, float, float]
+"""(x m, y m, heading rad counter-clockwise from world +x)."""
+
+
+class Simulation(Protocol):
+    """What a simulated robot offers besides the Driver contract (``Driver.simulation``)."""
+
+    @property
+    def clock(self) -> Clock:
+        """The world's time: ``sleep`` advances the simulation."""
+        ...
+
+    @property
+    def camera(self) -> Camera:
+        """The robot's simulated camera."""
+        ...
+
+    def place(self, pose: Pose, *, seed: int | None = None) -> None:
+        """Put the robot at rest at ``pose``; ``seed`` reseeds the world's sensor noise."""
+        ...
+
+    def pose_for_view(
+        self, landmark: str, image_xy: tuple[float, float], heading_rad: float
+    ) -> Pose:
+        """The pose, facing ``heading_rad``, from which ``landmark`` appears at ``image_xy``
+        (normalised image coordinates, (0.5, 0.5) the centre). ConfigError if there is none."""
+        ...
+
+    def calibration_samples(self, colours: Sequence[str] = ()) -> dict[str, np.ndarray]:
+        """``(N, 3)`` uint8 Y, U, V samples of each landmark colour (all when empty), taken the
+        way a user calibrates a real camera. ConfigError for a colour the world does not have."""
+        ...
+
+
 def check_wheel(name: str, value: float) -> float:
     """Return ``value`` as float if it is a finite normalised wheel speed in [-1, 1], else raise."""
     v = float(value)
@@ -140,6 +182,11 @@ class Driver(ABC):
     @property
     def closed(self) -> bool:
         return self._closed
+
+    @property
+    def simulation(self) -> Simulation | None:
+        """The simulator behind this link (see :class:`Simulation`); ``None`` for a robot."""
+        return None
 
     def _check_open(self) -> None:
         if self._closed:

@@ -1,13 +1,17 @@
 """Clocks: where the controller's time comes from.
 
-``RealClock`` is the wall clock. A simulator driver brings its own clock (``driver.clock``) whose
-``sleep`` advances the simulated world, so a simulated run goes as fast as the CPU allows.
+``RealClock`` is the wall clock. A simulator driver brings its own clock
+(``driver.simulation.clock``) whose ``sleep`` advances the simulated world, so a simulated run
+goes as fast as the CPU allows.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from drivers.base import Driver
 
 
 class Clock(Protocol):
@@ -31,7 +35,7 @@ class RealClock:
             time.sleep(seconds)
 
 
-def clock_for(driver: object) -> Clock:
-    """The clock that drives ``driver``'s world: its own ``clock`` if it has one, else real time."""
-    clock = getattr(driver, "clock", None)
-    return clock if clock is not None else RealClock()
+def clock_for(driver: Driver) -> Clock:
+    """The clock that drives ``driver``'s world: a simulator's own, else real time."""
+    sim = driver.simulation
+    return sim.clock if sim is not None else RealClock()

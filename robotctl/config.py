@@ -26,23 +26,80 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from robotctl.checks import require
+from robotctl.env import LoopConfig
 from robotctl.errors import ConfigError
 from robotctl.explore import ExploreConfig
+from robotctl.learners import LEARNERS
 from robotctl.learners.table import RasterConfig
 from robotctl.learners.wirefit import WireFitConfig
-from robotctl.loop import LoopConfig
+from robotctl.tasks import TASKS
 from robotctl.tasks.centre import CentreConfig
+
+CLOCKS = ("lockstep", "realtime")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What to run (TOML table ``[run]``; ``robotctl sim``'s flags override it).
+
+    Attributes:
+        task: the task to learn, one of :data:`robotctl.tasks.TASKS`.
+        learner: one of :data:`robotctl.learners.LEARNERS` ("random" is the baseline).
+        episodes: episodes in the run, >= 1.
+        seed: seed of every random choice, >= 0.
+        clock: "lockstep" (learn every experience, deterministic) or "realtime" (wall-clock
+            timing, the learner drops experiences that arrive while it is busy).
+        driver: robot link URL; "" is the simulator, ``sim://<task>?seed=<seed>``.
+        camera: "sim" (the simulator driver's camera), ``opencv:<index or device>``,
+            ``picamera2`` or ``replay:<folder or file>``.
+        classifier: colour classifier file from ``robotctl calibrate``; "" calibrates from the
+            simulator's ground truth (simulator only).
+        image_size: (width, height) of a real camera's frames, pixels.
+    """
+
+    task: str = "centre"
+    learner: str = "wirefit"
+    episodes: int = 30
+    seed: int = 0
+    clock: str = "lockstep"
+    driver: str = ""
+    camera: str = "sim"
+    classifier: str = ""
+    image_size: tuple[int, int] = (320, 240)
+
+    def __post_init__(self) -> None:
+        require("task", self.task, self.task in TASKS, f"one of {', '.join(TASKS)}")
+        require("learner", self.learner, self.learner in LEARNERS,
+                f"one of {', '.join(LEARNERS)}")
+        require("episodes", self.episodes, self.episodes >= 1, "an integer >= 1")
+        require("seed", self.seed, self.seed >= 0, "an integer >= 0")
+        require("clock", self.clock, self.clock in CLOCKS, f"one of {', '.join(CLOCKS)}")
+        require("image_size", self.image_size,
+                self.image_size[0] > 0 and self.image_size[0] % 2 == 0
+                and self.image_size[1] > 0 and self.image_size[1] % 4 == 0,
+                "[width, height] with an even width and a height divisible by 4")
+
+    @property
+    def driver_url(self) -> str:
+        """The robot link: ``driver``, or the task's simulator seeded with ``seed``."""
+        return self.driver or f"sim://{self.task}?seed={self.seed}"
 
 
 @dataclass(frozen=True)
 class RunConfig:
     """Everything a run can be configured with; one field per TOML table."""
 
+    run: RunSpec = field(default_factory=RunSpec)
     loop: LoopConfig = field(default_factory=LoopConfig)
     centre: CentreConfig = field(default_factory=CentreConfig)
     wirefit: WireFitConfig = field(default_factory=WireFitConfig)
     raster: RasterConfig = field(default_factory=RasterConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
+
+    def to_json(self) -> dict:
+        """The config as plain JSON data (what the run store and summary.json keep)."""
+        return dataclasses.asdict(self)
 
 
 def _convert(value: Any, kind: Any, where: str) -> Any:
@@ -95,26 +152,31 @@ def _convert(value: Any, kind: Any, where: str) -> Any:
     raise ConfigError(f"{where}: cannot read a value of type {kind}")
 
 
-def from_mapping(cls: type, data: Any, where: str) -> Any:
-    """Build dataclass ``cls`` from a mapping, rejecting unknown keys and wrong types."""
+def from_mapping(cls: type, data: Any, where: str, table: str = "") -> Any:
+    """Build dataclass ``cls`` from a mapping, rejecting unknown keys, wrong types and values out
+    of range; errors read ``<where>: <table>.<key>: ...`` (``where`` names the file)."""
+    dotted = f"{table}." if table else ""
     if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected a table, got {data!r}")
+        raise ConfigError(f"{where}: {table or 'the file'}: expected a table, got {data!r}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise ConfigError(f"{where}: unknown key {unknown[0]!r}; known keys: {', '.join(fields)}")
+        raise ConfigError(f"{where}: {dotted}{unknown[0]}: unknown key; known keys in "
+                          f"{table or 'the file'}: {', '.join(fields)}")
     values = {}
     for name, value in data.items():
         kind = hints[name]
         if dataclasses.is_dataclass(kind):
-            values[name] = from_mapping(kind, value, f"{where}.{name}")
+            values[name] = from_mapping(kind, value, where, f"{dotted}{name}")
         else:
-            values[name] = _convert(value, kind, f"{where}.{name}")
+            values[name] = _convert(value, kind, f"{where}: {dotted}{name}")
     try:
         return cls(**values)
+    except ConfigError as e:  # a range check: "<key>: expected ..."
+        raise ConfigError(f"{where}: {dotted}{e}") from e
     except (ValueError, TypeError) as e:
-        raise ConfigError(f"{where}: {e}") from e
+        raise ConfigError(f"{where}: {table or 'the file'}: {e}") from e
 
 
 def load_config(path: Path | None) -> RunConfig:
@@ -126,6 +188,8 @@ def load_config(path: Path | None) -> RunConfig:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such configuration file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a folder, not a configuration file") from None
     except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(f"{path}: cannot read: {e}") from e
     except tomllib.TOMLDecodeError as e:

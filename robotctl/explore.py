@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robotctl.checks import finite, require
 from robotctl.errors import ConfigError
 from robotctl.learners.base import Policy
 
@@ -47,13 +48,11 @@ class ExploreConfig:
         checks = [
             ("mode", self.mode in EXPLORE_MODES, f"one of {EXPLORE_MODES}"),
             ("epsilon", 0 <= self.epsilon <= 1, "in [0, 1]"),
-            ("sigma", self.sigma >= 0, ">= 0"),
-            ("temperature", self.temperature > 0, "> 0"),
+            ("sigma", finite(self.sigma) and self.sigma >= 0, "a number >= 0"),
+            ("temperature", finite(self.temperature) and self.temperature > 0, "a number > 0"),
         ]
         for name, ok, expected in checks:
-            if not ok:
-                got = getattr(self, name)
-                raise ConfigError(f"explore.{name}: expected {expected}, got {got!r}")
+            require(name, getattr(self, name), ok, expected)
 
 
 def wire_spread(u: np.ndarray, q: np.ndarray) -> float:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from pathlib import Path
 
 from robotctl.errors import RobotctlError
 from robotctl.learners.base import Experience, Learner, Policy
@@ -91,6 +92,19 @@ class LearnerThread:
                         f"learner did not finish an update within {self.timeout_s} s"
                     )
         return True
+
+    def save(self, path: Path, *, extra: dict | None = None) -> None:
+        """Checkpoint the learner between updates: waits (up to ``timeout_s``) for the update in
+        progress, and keeps the next from starting until the file is written."""
+        with self._cond:
+            idle = self._cond.wait_for(
+                lambda: self._error is not None or (self._pending is None and not self._busy),
+                self.timeout_s,
+            )
+            self._raise_if_failed()
+            if not idle:
+                raise LearnerError(f"learner still busy after {self.timeout_s} s; not saved")
+            self.learner.save(path, extra=extra)
 
     def stop(self) -> None:
         """Finish the update in progress (if any), stop the thread, and re-raise its failure."""

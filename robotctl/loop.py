@@ -1,47 +1,63 @@
-"""The controller: one stop-and-go control step, episodes, and the reset protocol.
+"""The agent loop: a :class:`~robotctl.env.RobotEnv`, a learner thread and an explorer.
 
-One step (design.md): capture a frame and read the sensors, let the task turn them into a state
-and reward, offer the experience to the learner thread, choose the next action from the current
-snapshot, drive for ``action_time_s``, stop, repeat. Stopping before sensing means the state the
-learner sees is the result of the action just taken (the seed's fix for the delayed state).
+Per step: read the executing policy (one reference), choose the action, step the env (act, stop,
+settle, sense), offer the experience to the learner thread, call the step hooks with a
+:class:`StepRecord` (the transition and every stage's timing). ``robotctl sim``, the daemon, the
+profiler and the run store all listen through these hooks.
 
-Safety: every way out of :meth:`Controller.run` (normal end, exception, Ctrl-C, SIGTERM turned into
-KeyboardInterrupt by the CLI, a lost link) passes through a ``finally`` that stops the motors; the
-caller still closes the driver, which stops them again.
+Safety: every way out of :meth:`Controller.run` (normal end, exception, Ctrl-C, SIGTERM turned
+into KeyboardInterrupt by the CLI, a lost link) passes through a ``finally`` that stops the
+motors; the env's owner still closes the driver, which stops them again.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from drivers.base import Camera, Driver
-from robotctl.clock import Clock
+from robotctl import seeding
+from robotctl.env import RobotEnv
 from robotctl.errors import DriverError
 from robotctl.explore import Explorer
 from robotctl.learners.base import Experience
 from robotctl.learning import LearnerThread
-from robotctl.tasks.base import Observation, Placement, Task
-from robotctl.vision import ColourClassifier
 
 log = logging.getLogger(__name__)
 
+STAGES = ("policy", "act", "capture", "classify", "read", "observe", "offer")
+"""Stages of one control step, in the order they run; a stage the task does not use is absent."""
+
 
 @dataclass(frozen=True)
-class LoopConfig:
-    """Timing of the control loop.
+class StepRecord:
+    """One control step as the hooks see it.
 
     Attributes:
-        action_time_s: how long each action is driven before the wheels stop, s.
-        settle_time_s: pause after stopping before the frame is captured, s (0 in simulation).
+        episode: episode index (0-based); step: step index within it (0-based).
+        experience: the transition (state, action, reward, next state, terminal).
+        learned: the learner thread took it (False: dropped because it was busy).
+        explore_p: probability that the action was random.
+        timings: seconds per stage (:data:`STAGES`).
+        sensed_at: ``time.monotonic()`` when the next state was sensed.
+        info: the env's info for the step (task metrics, outcome).
     """
 
-    action_time_s: float = 0.5
-    settle_time_s: float = 0.0
+    episode: int
+    step: int
+    experience: Experience
+    learned: bool
+    explore_p: float
+    timings: dict[str, float]
+    sensed_at: float
+    info: dict
+
+
+StepHook = Callable[[StepRecord], None]
 
 
 @dataclass(frozen=True)
@@ -49,7 +65,8 @@ class EpisodeResult:
     """What one episode did; the rows of ``summary.json``'s ``episodes``.
 
     ``final_distance``/``mean_distance`` are the task's ``distance`` metric at the last step and
-    averaged over the episode's steps; ``explore_p`` is the mean probability of a random action.
+    averaged over the episode's steps (NaN when never measured: ``null`` in JSON);
+    ``explore_p`` is the mean probability of a random action.
     """
 
     index: int
@@ -64,95 +81,74 @@ class EpisodeResult:
     def to_json(self) -> dict:
         d = asdict(self)
         d["return"] = d.pop("return_")
-        return d
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in d.items()}
 
-
-def ask_tester(placement: Placement) -> None:
-    """Reset protocol on a real robot: ask the tester to put the robot at the start mark."""
-    input(f"Put the robot on the start mark, {placement.label}, then press Enter ")
+    @classmethod
+    def from_json(cls, row: dict) -> EpisodeResult:
+        values = {("return_" if k == "return" else k): v for k, v in row.items()}
+        for k in ("final_distance", "mean_distance"):
+            values[k] = math.nan if values[k] is None else values[k]
+        return cls(**values)
 
 
 class Controller:
-    """Runs episodes of ``task`` with a robot, a camera and a learner in the background.
+    """Runs episodes of ``env`` with ``learner`` in the background; see the module docstring.
 
     Args:
-        driver: the robot link (not closed here: the caller owns it).
-        camera: frames for the classifier.
-        classifier: colour LUT that turns frames into landmark positions.
-        task: state, reward, termination and start placement.
+        env: the robot in its task (not closed here: the caller owns it).
         learner: the background learner thread (started by the caller).
-        explorer: picks the action from the current policy.
-        clock: the driver's clock (``robotctl.clock.clock_for(driver)``).
-        rng: randomness of placements and exploration.
-        config: loop timing.
-        place: how a start placement is achieved; default: the simulator's ``place_for_view``
-            if the driver has one, else :func:`ask_tester`.
+        explorer: picks the executed action from the current policy.
+        seed: seed of the exploration streams (one per episode).
+        hooks: called after every step with its :class:`StepRecord`.
     """
 
     def __init__(
         self,
         *,
-        driver: Driver,
-        camera: Camera,
-        classifier: ColourClassifier,
-        task: Task,
+        env: RobotEnv,
         learner: LearnerThread,
         explorer: Explorer,
-        clock: Clock,
-        rng: np.random.Generator,
-        config: LoopConfig = LoopConfig(),
-        place: Callable[[Placement], None] | None = None,
+        seed: int,
+        hooks: Sequence[StepHook] = (),
     ) -> None:
-        self.driver, self.camera, self.classifier = driver, camera, classifier
-        self.task, self.learner, self.explorer = task, learner, explorer
-        self.clock, self.rng, self.config = clock, rng, config
-        if place is None:
-            sim_place = getattr(driver, "place_for_view", None)
-            place = (
-                (lambda p: sim_place(p.colour, p.image_xy, p.heading_rad))
-                if sim_place
-                else ask_tester
-            )
-        self.place = place
+        self.env, self.learner, self.explorer = env, learner, explorer
+        self.seed = seed
+        self.hooks = list(hooks)
         self.steps = 0
 
-    def sense(self) -> Observation:
-        frame = self.camera.capture()
-        return self.task.observe(self.classifier.centroids(frame), self.driver.read())
-
-    def act(self, action: np.ndarray) -> None:
-        """Stop-and-go: drive ``action`` for ``action_time_s``, then stop (and settle)."""
-        self.driver.set_wheels(*self.task.wheels(action))
-        self.clock.sleep(self.config.action_time_s)
-        self.driver.stop()
-        if self.config.settle_time_s > 0:
-            self.clock.sleep(self.config.settle_time_s)
-
     def episode(self, index: int) -> EpisodeResult:
-        placement = self.task.placement(index, self.rng)
-        self.place(placement)
-        self.task.reset()
-        obs = self.sense()
-        distances, total, p_sum, steps = [], 0.0, 0.0, 0
-        outcome = obs.outcome if obs.terminal else "timeout"
-        while not obs.terminal and steps < self.task.steps_per_episode:
-            action, p = self.explorer.choose(self.learner.current(), obs.state, self.rng)
-            self.act(action)
-            nxt = self.sense()
-            self.learner.offer(
-                Experience(
-                    obs.state, np.asarray(action, float), nxt.reward, nxt.state, nxt.terminal
-                )
-            )
+        """Run episode ``index`` to its end (terminal or the task's step limit)."""
+        rng = seeding.generator(self.seed, "explore", index)
+        state, info = self.env.reset(options={"episode": index})
+        start = info["start"]
+        distances: list[float] = []
+        total, p_sum, steps = 0.0, 0.0, 0
+        outcome = info["outcome"] if info["terminal"] else "timeout"
+        done = info["terminal"]
+        while not done:
+            t0 = time.perf_counter()
+            action, p = self.explorer.choose(self.learner.current(), state, rng)
+            policy_s = time.perf_counter() - t0
+            nxt, reward, terminated, truncated, info = self.env.step(action)
+            t1 = time.perf_counter()
+            experience = Experience(state, np.asarray(action, float), reward, nxt, terminated)
+            learned = self.learner.offer(experience)
+            timings = {"policy": policy_s, **info["timings"], "offer": time.perf_counter() - t1}
+            record = StepRecord(index, steps, experience, learned, p, timings,
+                                info["sensed_at"], info)
+            for hook in self.hooks:
+                hook(record)
             steps += 1
-            total += nxt.reward
+            total += reward
             p_sum += p
-            distances.append(nxt.metrics.get("distance", math.nan))
-            if nxt.terminal:
-                outcome = nxt.outcome
-            obs = nxt
+            distances.append(info.get("distance", math.nan))
+            if terminated:
+                outcome = info["outcome"]
+            done = terminated or truncated
+            state = nxt
         self.steps += steps
-        final = distances[-1] if distances else obs.metrics.get("distance", math.nan)
+        final = distances[-1] if distances else info.get("distance", math.nan)
         return EpisodeResult(
             index=index,
             steps=steps,
@@ -161,22 +157,26 @@ class Controller:
             return_=float(total),
             outcome=outcome,
             explore_p=p_sum / steps if steps else 0.0,
-            start=placement.label,
+            start=start,
         )
 
     def run(
-        self, episodes: int, on_episode: Callable[[EpisodeResult], None] | None = None
+        self,
+        episodes: int,
+        *,
+        first: int = 0,
+        on_episode: Callable[[EpisodeResult], None] | None = None,
     ) -> list[EpisodeResult]:
-        """Run ``episodes`` episodes; the motors are stopped on every way out."""
+        """Run episodes ``first`` .. ``episodes - 1``; the motors are stopped on every way out."""
         results = []
         try:
-            for i in range(episodes):
+            for i in range(first, episodes):
                 results.append(self.episode(i))
                 if on_episode is not None:
                     on_episode(results[-1])
         finally:
             try:
-                self.driver.stop()
+                self.env.driver.stop()
             except DriverError as e:
-                log.error("%s: could not stop the motors: %s", self.driver.url, e)
+                log.error("%s: could not stop the motors: %s", self.env.driver.url, e)
         return results

@@ -184,6 +184,10 @@ class CeilingRenderer:
         self._v = np.arange(h, dtype=np.float32)
 
     # -- public -----------------------------------------------------------------------------
+    def reseed(self, seed: int) -> None:
+        """Restart the noise offsets from ``seed`` (the bank stays): per-episode noise streams."""
+        self._rng = np.random.default_rng(seed)
+
     def render(self, pose: tuple[float, float, float], lighting: Lighting | None = None
                ) -> np.ndarray:
         """``(H*3//2, W)`` uint8 I420 frame of the ceiling seen from ``pose``."""

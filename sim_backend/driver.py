@@ -1,35 +1,75 @@
-"""SimDriver and SimCamera: the simulator behind the real robots' interfaces."""
+"""SimDriver and SimCamera: the simulator behind the real robots' interfaces.
+
+A :class:`SimDriver` is a :class:`~drivers.base.Driver` and also the
+:class:`~drivers.base.Simulation` its ``simulation`` property returns: the world's clock, the
+upward camera, placing the robot, and ground-truth colour samples for calibration. It logs every
+wheel command, sensor read, capture and placement with its simulated time (:attr:`SimDriver.events`)
+so tests can check what happened in which order.
+"""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from dataclasses import dataclass
 
-from drivers.base import Driver, DriverURL, Frame, Sensors
+import numpy as np
+
+from drivers.base import Driver, DriverURL, Frame, Pose, Sensors
 from robotctl.errors import ConfigError
 from sim_backend.camera import CeilingRenderer, Lighting
 from sim_backend.clock import SimClock
 from sim_backend.scenarios import SCENARIOS, Scenario
-from sim_backend.world import Pose, World
+from sim_backend.world import World
+
+EVENT_KINDS = ("wheels", "read", "capture", "place")
+
+
+@dataclass(frozen=True)
+class SimEvent:
+    """One thing done to the simulated robot.
+
+    Attributes:
+        time_s: simulated time, s.
+        kind: one of :data:`EVENT_KINDS`.
+        wheels: the commanded (left, right) for "wheels"; the wheels in force otherwise.
+    """
+
+    time_s: float
+    kind: str
+    wheels: tuple[float, float]
 
 
 class SimCamera:
     """The robot's upward camera: renders the ceiling from the robot's current pose as I420."""
 
-    def __init__(self, world: World, renderer: CeilingRenderer) -> None:
-        self.world = world
+    def __init__(self, driver: SimDriver, renderer: CeilingRenderer) -> None:
+        self._driver = driver
         self.renderer = renderer
 
+    @property
+    def size(self) -> tuple[int, int]:
+        """Frame (width, height), pixels."""
+        return self.renderer.camera.width, self.renderer.camera.height
+
     def capture(self) -> Frame:
-        return Frame(self.renderer.render(self.world.pose), self.world.time_s)
+        world = self._driver.world
+        self._driver.log("capture")
+        return Frame(self.renderer.render(world.pose), world.time_s)
 
     def close(self) -> None:
         """Nothing to release."""
 
 
 class SimDriver(Driver):
-    """A simulated robot. ``clock`` advances its world; ``camera`` sees its ceiling.
+    """A simulated robot in ``scenario``; see the module docstring.
 
-    Every wheel command is recorded in ``commands`` as ``(time_s, left, right)``.
+    Args:
+        url: the URL text, used in messages.
+        scenario: arena, robot, ceiling patches and camera.
+        seed: seeds the camera's sensor noise.
+        realtime: ``clock.sleep`` also waits the wall time it simulates.
+        noise_std: camera noise, standard deviation in 8-bit levels.
     """
 
     def __init__(
@@ -45,42 +85,53 @@ class SimDriver(Driver):
         self.scenario = scenario
         self.world = World(scenario.robot, width_m=scenario.width_m, height_m=scenario.height_m)
         self.world.place(scenario.start)
-        self.clock = SimClock(self.world, realtime=realtime)
+        self.events: list[SimEvent] = []
         renderer = CeilingRenderer(
             scenario.camera, scenario.patches, lighting=Lighting(noise_std=noise_std), seed=seed
         )
-        self.camera = SimCamera(self.world, renderer)
-        self.commands: list[tuple[float, float, float]] = []
+        self._camera = SimCamera(self, renderer)
+        self._clock = SimClock(self.world, realtime=realtime)
 
+    # -- Driver -------------------------------------------------------------------------------
     def _set_wheels(self, left: float, right: float) -> None:
         self.world.wheels = (left, right)
-        self.commands.append((self.world.time_s, left, right))
+        self.log("wheels")
 
     def _read(self) -> Sensors:
-        left, right = self.world.wheels
+        self.log("read")
         return Sensors(
-            time_s=self.world.time_s, wheel_speeds=(left, right), odometry=self.world.pose
+            time_s=self.world.time_s, wheel_speeds=self.measured_wheels(), odometry=self.pose
         )
 
     def _close(self) -> None:
         """Nothing to release: the world is garbage-collected."""
 
     @property
-    def pose(self) -> Pose:
-        """The robot's true pose (x m, y m, heading rad)."""
-        return self.world.pose
+    def simulation(self) -> SimDriver:
+        return self
 
-    def place_for_view(
-        self, colour: str, image_xy: tuple[float, float], heading_rad: float
-    ) -> None:
-        """Put the robot, facing ``heading_rad``, where patch ``colour`` appears at ``image_xy``.
+    # -- Simulation ---------------------------------------------------------------------------
+    @property
+    def clock(self) -> SimClock:
+        return self._clock
 
-        ``image_xy`` is in normalised image coordinates: (0, 0) the top-left corner, (1, 1) the
-        bottom-right, (0.5, 0.5) the centre.
-        """
-        patch = next((p for p in self.scenario.patches if p.name == colour), None)
+    @property
+    def camera(self) -> SimCamera:
+        return self._camera
+
+    def place(self, pose: Pose, *, seed: int | None = None) -> None:
+        self.world.place(pose)
+        if seed is not None:
+            self._camera.renderer.reseed(seed)
+        self.log("place")
+
+    def pose_for_view(
+        self, landmark: str, image_xy: tuple[float, float], heading_rad: float
+    ) -> Pose:
+        patch = next((p for p in self.scenario.patches if p.name == landmark), None)
         if patch is None:
-            raise ConfigError(f"{self.url}: no {colour!r} patch in this scenario")
+            raise ConfigError(f"{self.url}: no {landmark!r} patch in this scenario "
+                              f"(patches: {', '.join(p.name for p in self.scenario.patches)})")
         cam = self.scenario.camera
         h = cam.ceiling_height_m
         right = (image_xy[0] * cam.width - 0.5 - cam.cx) / cam.fx * h
@@ -88,7 +139,52 @@ class SimDriver(Driver):
         c, s = math.cos(heading_rad), math.sin(heading_rad)
         px, py = patch.centre_m
         # the patch is at pos + forward * (c, s) + right * (s, -c)
-        self.world.place((px - forward * c - right * s, py - forward * s + right * c, heading_rad))
+        return (px - forward * c - right * s, py - forward * s + right * c, heading_rad)
+
+    def calibration_samples(self, colours: Sequence[str] = ()) -> dict[str, np.ndarray]:
+        """Sample each patch from three poses near it under gains 0.85, 1.0 and 1.15."""
+        renderer = self._camera.renderer
+        patches = {p.name: p for p in self.scenario.patches}
+        unknown = [c for c in colours if c not in patches]
+        if unknown:
+            raise ConfigError(f"{self.url}: no {unknown[0]!r} patch in this scenario "
+                              f"(patches: {', '.join(patches)})")
+        samples = {}
+        for colour in colours or tuple(patches):
+            x, y = patches[colour].centre_m
+            parts = []
+            for k, gain in enumerate((0.85, 1.0, 1.15)):
+                pose = (x + 0.05 * (k - 1), y, k * 2.0)
+                parts.append(renderer.sample_patches(pose, Lighting(gain=gain))[colour])
+            samples[colour] = np.concatenate(parts)
+        return samples
+
+    # -- observation --------------------------------------------------------------------------
+    @property
+    def pose(self) -> Pose:
+        """The robot's true pose (x m, y m, heading rad)."""
+        return self.world.pose
+
+    @property
+    def commands(self) -> list[tuple[float, float, float]]:
+        """Every wheel command as ``(time_s, left, right)``."""
+        return [(e.time_s, *e.wheels) for e in self.events if e.kind == "wheels"]
+
+    def measured_wheels(self) -> tuple[float, float]:
+        """(left, right) wheel speeds the body moves with, normalised like commands: what wheel
+        encoders would report (near 0 for a robot pinned against a wall, whatever its command)."""
+        spec = self.world.robot
+        (vx, vy), heading = self.world.body.velocity, self.world.body.angle
+        forward = vx * math.cos(heading) + vy * math.sin(heading)
+        turn = self.world.body.angular_velocity * spec.wheel_base_m / 2
+        return (
+            float((forward - turn) / spec.max_speed_mps),
+            float((forward + turn) / spec.max_speed_mps),
+        )
+
+    def log(self, kind: str) -> None:
+        """Record an event of ``kind`` at the current simulated time."""
+        self.events.append(SimEvent(self.world.time_s, kind, self.world.wheels))
 
 
 def open_url(url: DriverURL, *, realtime: bool = False) -> SimDriver:

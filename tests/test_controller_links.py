@@ -4,44 +4,46 @@ and rendered I420 frames replayed from files, through the real classifier and le
 from __future__ import annotations
 
 import contextlib
+import io
 
-import numpy as np
 import pytest
 
 from drivers import DriverDisconnected, open_driver
 from robotctl.clock import RealClock
+from robotctl.env import LoopConfig, PromptResetter, RobotEnv
 from robotctl.explore import make_explorer
 from robotctl.learners import make_learner
 from robotctl.learning import LearnerThread
-from robotctl.loop import Controller, LoopConfig
-from robotctl.simrun import calibrate_from_renderer
+from robotctl.loop import Controller
 from robotctl.tasks import CentreConfig, CentreTask
+from robotctl.vision import ColourClassifier
 from robotctl.vision.cameras import ReplayCamera
-from sim_backend.camera import CeilingRenderer
-from sim_backend.scenarios import SCENARIOS
 from tests.khepera_emulator import Fault, KheperaEmulator
 
 
 @pytest.fixture
 def frames(tmp_path):
     """Ten raw I420 frames of the red patch seen from poses around it, and a classifier."""
-    scenario = SCENARIOS["centre"]
-    renderer = CeilingRenderer(scenario.camera, scenario.patches, seed=5)
-    folder = tmp_path / "frames"
-    folder.mkdir()
-    for i in range(10):
-        pose = (2.0 + 0.03 * i, 1.8 + 0.02 * i, 0.4 * i)
-        (folder / f"{i:03d}.i420").write_bytes(renderer.render(pose).tobytes())
-    return folder, calibrate_from_renderer(renderer, ("red",))
+    with open_driver("sim://centre?seed=5") as sim:
+        renderer = sim.camera.renderer
+        folder = tmp_path / "frames"
+        folder.mkdir()
+        for i in range(10):
+            pose = (2.0 + 0.03 * i, 1.8 + 0.02 * i, 0.4 * i)
+            (folder / f"{i:03d}.i420").write_bytes(renderer.render(pose).tobytes())
+        return folder, ColourClassifier.fit(sim.calibration_samples(["red"]))
 
 
 def controller(driver, camera, classifier, thread, steps=6):
-    return Controller(
-        driver=driver, camera=camera, classifier=classifier,
-        task=CentreTask(CentreConfig(steps_per_episode=steps), (320, 240)), learner=thread,
-        explorer=make_explorer(), clock=RealClock(), rng=np.random.default_rng(0),
-        config=LoopConfig(action_time_s=0.05), place=lambda placement: None,
+    """A Controller on a real link: the tester "presses Enter" at each start prompt."""
+    config = LoopConfig(action_time_s=0.05)
+    env = RobotEnv(
+        driver=driver, task=CentreTask(CentreConfig(steps_per_episode=steps), (320, 240),
+                                       config.action_time_s),
+        clock=RealClock(), resetter=PromptResetter(io.StringIO("\n" * 10), io.StringIO()),
+        camera=camera, classifier=classifier, config=config,
     )
+    return Controller(env=env, learner=thread, explorer=make_explorer(), seed=0)
 
 
 @contextlib.contextmanager
@@ -67,12 +69,13 @@ def test_stop_and_go_on_a_serial_robot_with_replayed_frames(frames):
     assert len(actions) >= 10  # a random action may round to 0,0 in Khepera units
     assert all(speeds[i + 1] == "D,0,0" for i in actions)
     assert speeds[-1] == "D,0,0"
+    assert not emu.lines("N"), "the centre task senses no proximity: no read per step"
 
 
 def test_lost_link_ends_the_run_with_a_driver_error_naming_the_port(frames):
     with serial_robot(frames) as (emu, ctl, _):
-        # the robot goes away after the first episode, at the next sensor read
+        # the robot goes away after the first episode, at the next wheel command
         with pytest.raises(DriverDisconnected, match=emu.path):
-            ctl.run(3, on_episode=lambda e: emu.inject(Fault("hangup", letter="N")))
+            ctl.run(3, on_episode=lambda e: emu.inject(Fault("hangup", letter="D")))
         assert emu.hung_up.is_set()
         assert emu.lines("D")[-1] == "D,0,0"  # it had stopped after its last action

@@ -121,10 +121,10 @@ def test_none_is_greedy_and_seeded_runs_replay():
 @pytest.mark.parametrize(
     "kwargs, field",
     [
-        ({"mode": "softmax"}, "explore.mode"),
-        ({"epsilon": 1.5}, "explore.epsilon"),
-        ({"sigma": -0.1}, "explore.sigma"),
-        ({"temperature": 0.0}, "explore.temperature"),
+        ({"mode": "softmax"}, "^mode: expected"),
+        ({"epsilon": 1.5}, "^epsilon: expected"),
+        ({"sigma": -0.1}, "^sigma: expected"),
+        ({"temperature": 0.0}, "^temperature: expected"),
     ],
 )
 def test_bad_config_values_name_the_field(kwargs, field):

@@ -87,7 +87,7 @@ def test_realtime_learns_in_the_background_and_counts_drops(tmp_path):
 
 
 @pytest.mark.parametrize("text, match", [
-    ("[loop]\naction_time = 1\n", "unknown key 'action_time'"),
+    ("[loop]\naction_time = 1\n", "loop.action_time: unknown key"),
     ("[wirefit]\nlr = 'fast'\n", "wirefit.lr: expected a number"),
     ("[centre\n", "not valid TOML"),
 ])
@@ -96,6 +96,41 @@ def test_bad_config_is_one_line_error(tmp_path, capsys, text, match):
     assert main(["sim", "--config", str(cfg), "--out", str(tmp_path / "x")]) == 1
     err = capsys.readouterr().err.strip()
     assert match in err and str(cfg) in err and "\n" not in err
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[loop]\naction_time_s = 0\n", "loop.action_time_s"),
+    ("[loop]\naction_time_s = -0.5\n", "loop.action_time_s"),
+    ("[centre]\nsteps_per_episode = 0\n", "centre.steps_per_episode"),
+    ("[centre]\nstart_distance = -0.1\n", "centre.start_distance"),
+    ("[centre]\nstart_distance = 3\n", "centre.start_distance"),
+    ("[centre]\norientations = 0\n", "centre.orientations"),
+    ("[centre]\nlost_penalty = -1\n", "centre.lost_penalty"),
+    ("[centre]\nlost_penalty = nan\n", "centre.lost_penalty"),
+    ("[centre]\ncolour = \"blue\"\n", "centre.colour"),
+    ("[wirefit]\nq_init = nan\n", "wirefit.q_init"),
+    ("[explore]\nepsilon = 1.5\n", "explore.epsilon"),
+    ("[run]\nseed = -1\n", "run.seed"),
+    ("[run]\ncamera = \"picamera2\"\n", "run.classifier"),
+])
+def test_values_that_make_no_sense_name_the_file_and_key_once(tmp_path, capsys, text, key):
+    cfg = write(tmp_path / "bad.toml", text)
+    out = tmp_path / "x"
+    assert main(["sim", "--config", str(cfg), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("robotctl sim: error: ")
+    assert err.count(str(cfg)) == 1 and err.count(key) == 1, err
+    assert not (out / "summary.json").exists()
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--seed", "-1"], "--seed: expected an integer >= 0, got -1"),
+    (["--episodes", "0"], "--episodes: expected an integer >= 1, got 0"),
+])
+def test_bad_flags_are_one_line_errors(tmp_path, capsys, args, match):
+    assert main(["sim", "--out", str(tmp_path / "x"), *args]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == f"robotctl sim: error: {match}"
 
 
 def test_sigterm_mid_run_stops_cleanly_and_keeps_what_was_recorded(tmp_path):

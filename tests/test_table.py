@@ -65,7 +65,7 @@ def test_per_dimension_rasters():
     np.testing.assert_array_equal(learner.states.index(np.array([[1.0, -1.0], [0.3, 0.1]])), [9, 4])
     with pytest.raises(ConfigError, match="raster.state_bins: expected 1 or 2 values, got 3"):
         make_learner("raster", 2, 2, RasterConfig(state_bins=(2, 2, 2)))
-    with pytest.raises(ConfigError, match="raster.alpha"):
+    with pytest.raises(ConfigError, match="^alpha: expected"):
         RasterConfig(alpha=0.0)
 
 

@@ -105,7 +105,8 @@ def test_gradients_through_network_weights_match_finite_differences():
 
 def test_one_learn_step_descends_the_loss_gradient():
     """momentum 0, no replay: theta moves by -lr * dL/dtheta, target held fixed (semi-gradient)."""
-    cfg = WireFitConfig(hidden=(6,), n_wires=3, lr=0.01, momentum=0.0, replay=0, gamma=0.9)
+    cfg = WireFitConfig(hidden=(6,), n_wires=3, lr=0.01, momentum=0.0, replay=0, gamma=0.9,
+                        target="q")
     learner = make_learner("wirefit", 2, 2, cfg, seed=1)
     s, a, s2 = np.array([0.3, 0.6]), np.array([0.2, -0.5]), np.array([0.4, 0.5])
     net = learner.net.copy()
@@ -125,7 +126,7 @@ def test_one_learn_step_descends_the_loss_gradient():
 def test_td_targets_by_hand():
     r, done = np.array([-0.2, -1.0]), np.array([False, True])
     v, v_next = np.array([-0.5, -0.5]), np.array([-0.4, -0.3])
-    q = td_target(r, done, v, v_next, WireFitConfig(gamma=0.9))
+    q = td_target(r, done, v, v_next, WireFitConfig(gamma=0.9, target="q"))
     np.testing.assert_allclose(q, [-0.2 - 0.36, -1.0])
     adv = td_target(
         r, done, v, v_next, WireFitConfig(gamma=0.9, target="advantage", advantage_k=0.5)
@@ -168,7 +169,7 @@ def target_q(x: np.ndarray, u: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("mode, batch_size", [("random", 1), ("recent", 1), ("random", 4)])
 def test_supervised_fit_reduces_error(mode, batch_size):
     """Terminal transitions (no bootstrap) make the target the reward: plain regression."""
-    cfg = WireFitConfig(replay=8, replay_mode=mode, batch_size=batch_size, lr=0.01)
+    cfg = WireFitConfig(replay=8, replay_mode=mode, batch_size=batch_size, lr=0.01, target="q")
     learner = make_learner("wirefit", 2, 2, cfg, seed=0)
     rng = np.random.default_rng(1)
     test_x, test_u = rng.random((200, 2)), rng.uniform(-1, 1, (200, 2))
@@ -278,13 +279,13 @@ def test_registry_makes_every_learner_and_checks_configs():
 @pytest.mark.parametrize(
     "kwargs, field",
     [
-        ({"lr": 0.0}, "wirefit.lr"),
-        ({"momentum": 1.0}, "wirefit.momentum"),
-        ({"qmax_grad": "sometimes"}, "wirefit.qmax_grad"),
+        ({"lr": 0.0}, "^lr: expected"),
+        ({"momentum": 1.0}, "^momentum: expected"),
+        ({"qmax_grad": "sometimes"}, "^qmax_grad: expected"),
         ({"replay_mode": "all"}, "replay_mode"),
         ({"wire_spread": 1.0}, "wire_spread"),
         ({"batch_size": 0}, "batch_size"),
-        ({"target": "sarsa"}, "wirefit.target"),
+        ({"target": "sarsa"}, "^target: expected"),
     ],
 )
 def test_bad_config_values_name_the_field(kwargs, field):

@@ -1,90 +1,126 @@
-"""``robotctl sim``: a headless simulated learning run."""
+"""``robotctl sim``: a headless simulated learning run into a run directory."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
-from robotctl.config import load_config
+from robotctl.build import SUMMARY, TIMING, build, stored_config
+from robotctl.config import CLOCKS, RunConfig, load_config
 from robotctl.errors import ConfigError
 from robotctl.learners import LEARNERS
 from robotctl.loop import EpisodeResult
 from robotctl.plots import learning_curve
 from robotctl.progress import Progress
-from robotctl.simrun import CLOCKS, SimRun, run_sim, tail_mean
 from robotctl.tasks import TASKS
 
 HELP = (
-    "learn a task in the pymunk simulator, headless; writes summary.json, timing.json, "
-    "checkpoint.npz and learning_curve.png to --out"
+    "learn a task in the pymunk simulator, headless; writes run.db, summary.json, timing.json, "
+    "checkpoint.npz and learning_curve.png to the run directory --out"
 )
 EXAMPLE = "robotctl sim --task centre --learner wirefit --episodes 30 --seed 0 --out runs/demo"
+FLAGS = ("task", "learner", "episodes", "seed", "clock")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--task", choices=TASKS, default="centre", help="task to learn (default centre)")
-    p.add_argument(
-        "--learner",
-        choices=LEARNERS,
-        default="wirefit",
-        help="learner (default wirefit; random is the baseline)",
-    )
-    p.add_argument("--episodes", type=int, default=30, help="episodes to run (default 30)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
-    p.add_argument(
-        "--clock",
-        choices=CLOCKS,
-        default="lockstep",
-        help="lockstep: learn every experience, deterministic (default); realtime: "
-        "wall-clock timing, the learner in the background drops when busy",
-    )
-    p.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        help="output folder (default runs/<task>-<learner>-seed<seed>)",
-    )
-    p.add_argument("--config", type=Path, default=None, help="TOML file of run parameters")
-    p.add_argument(
-        "--baseline",
-        choices=("random",),
-        default=None,
-        help="also run the random policy with the same seed and plot it alongside",
-    )
+    p.add_argument("--task", choices=TASKS, default=None, help="task to learn (default centre)")
+    p.add_argument("--learner", choices=LEARNERS, default=None,
+                   help="learner (default wirefit; random is the baseline)")
+    p.add_argument("--episodes", type=int, default=None, help="episodes to run (default 30)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of every random choice, >= 0 (default 0)")
+    p.add_argument("--clock", choices=CLOCKS, default=None,
+                   help="lockstep: learn every experience, deterministic (default); realtime: "
+                   "wall-clock timing, the learner in the background drops when busy")
+    p.add_argument("--out", type=Path, default=None,
+                   help="run directory (default runs/<task>-<learner>-seed<seed>)")
+    p.add_argument("--config", type=Path, default=None,
+                   help="TOML file of run parameters (tables [run], [loop], [centre], "
+                   "[wirefit], [raster], [explore]); flags override [run]")
+    p.add_argument("--baseline", choices=("random",), default=None,
+                   help="also run the random policy with the same seed into "
+                   "<out>/baseline-random and plot it alongside")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--resume", action="store_true",
+                      help="continue the interrupted run in --out with its own configuration")
+    mode.add_argument("--force", action="store_true",
+                      help="replace the run already in --out")
+
+
+def with_flags(config: RunConfig, args: argparse.Namespace) -> RunConfig:
+    """``config`` with the ``[run]`` values the command-line flags give."""
+    run = config.run
+    for name in FLAGS:
+        value = getattr(args, name)
+        if value is not None:
+            try:
+                run = dataclasses.replace(run, **{name: value})
+            except ConfigError as e:
+                raise ConfigError(f"--{e}") from None
+    return dataclasses.replace(config, run=run)
+
+
+def _config(args: argparse.Namespace, out: Path) -> RunConfig:
+    if not args.resume:
+        return with_flags(load_config(args.config), args)
+    if not (out / "run.db").exists():
+        raise ConfigError(f"{out}: nothing to resume (no run.db)")
+    stored = stored_config(out)
+    given = with_flags(load_config(args.config) if args.config else stored, args)
+    if given != stored:
+        raise ConfigError(f"{out}: --resume continues the run with its own configuration; "
+                          "leave out --config and flags that change it")
+    return stored
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.episodes < 1:
-        raise ConfigError(f"--episodes must be at least 1, got {args.episodes}")
-    out = args.out or Path("runs") / f"{args.task}-{args.learner}-seed{args.seed}"
-    config = load_config(args.config)
-    runs = {args.learner: out}
-    if args.baseline and args.baseline != args.learner:
-        runs[args.baseline] = out / f"baseline-{args.baseline}"
+    preview = with_flags(load_config(args.config) if not args.resume else RunConfig(), args)
+    spec = preview.run
+    out = args.out or Path("runs") / f"{spec.task}-{spec.learner}-seed{spec.seed}"
+    config = _config(args, out)
+    runs = {config.run.learner: (out, config)}
+    if args.baseline and args.baseline != config.run.learner:
+        baseline = dataclasses.replace(
+            config, run=dataclasses.replace(config.run, learner=args.baseline))
+        runs[args.baseline] = (out / f"baseline-{args.baseline}", baseline)
     summaries = {}
-    for learner, folder in runs.items():
-        spec = SimRun(args.task, learner, args.episodes, args.seed, args.clock, config)
-        progress = Progress(args.episodes, f"{learner:>8}")
+    for learner, (folder, cfg) in runs.items():
+        source = str(args.config) if args.config else "defaults"
+        with build(cfg, out=folder, resume=args.resume, force=args.force, source=source) as r:
+            done = len(r.results)
+            progress = Progress(cfg.run.episodes, f"{learner:>8}")
+            if done:
+                progress.update(done, f"resumed after {done} episodes")
 
-        def show(e: EpisodeResult, progress: Progress = progress) -> None:
-            progress.update(
-                e.index + 1, f"final {e.final_distance:.3f} {e.outcome:<7} p_rnd {e.explore_p:.2f}"
-            )
+            def show(e: EpisodeResult, progress: Progress = progress) -> None:
+                final = "  n/a" if e.final_distance != e.final_distance else (
+                    f"{e.final_distance:.3f}")
+                progress.update(e.index + 1, f"final {final} {e.outcome:<7} p_rnd "
+                                f"{e.explore_p:.2f}")
 
-        summaries[learner] = run_sim(spec, folder, on_episode=show)
-    learning_curve(
-        summaries, out / "learning_curve.png", title=f"{args.task}, seed {args.seed}, {args.clock}"
-    )
-    first = max(1, args.episodes - 4)
-    for learner, folder in runs.items():
+            summaries[learner] = r.execute(on_episode=show)
+    learning_curve({k: v for k, v in summaries.items()}, out / "learning_curve.png",
+                   title=f"{config.run.task}, seed {config.run.seed}, {config.run.clock}")
+    episodes = config.run.episodes
+    first = max(1, episodes - 4)
+    for learner, (folder, _) in runs.items():
         summary = summaries[learner]
-        timing = json.loads((folder / "timing.json").read_text())
+        timing = json.loads((folder / TIMING).read_text())
         print(
-            f"{learner}: mean final distance over episodes {first}-{args.episodes}: "
-            f"{tail_mean(summary, first, args.episodes):.4f}; {summary['experiences_learned']}/"
+            f"{learner}: mean final distance over episodes {first}-{episodes}: "
+            f"{tail_mean(summary, first, episodes):.4f}; {summary['experiences_learned']}/"
             f"{summary['experiences_offered']} experiences learned; "
             f"{timing['cpu_ms_per_step']:.2f} ms CPU per step; {summary['wall_s']:.1f} s"
         )
-    print(f"wrote {out}/summary.json, learning_curve.png, checkpoint.npz")
+    print(f"wrote {out}/run.db, {SUMMARY}, learning_curve.png, checkpoint.npz")
     return 0
+
+
+def tail_mean(summary: dict, first: int, last: int) -> float:
+    """Mean ``final_distance`` over episodes ``first``..``last`` (1-based, inclusive), ignoring
+    episodes without one (NaN if none has)."""
+    rows = [e["final_distance"] for e in summary["episodes"]
+            if first <= e["index"] + 1 <= last and e["final_distance"] is not None]
+    return sum(rows) / len(rows) if rows else float("nan")

@@ -76,5 +76,6 @@ class Learner(ABC):
         """An independent frozen copy of the current model."""
 
     @abstractmethod
-    def save(self, path: Path) -> None:
-        """Write a checkpoint atomically (write a temporary file, then rename)."""
+    def save(self, path: Path, *, extra: dict | None = None) -> None:
+        """Write a checkpoint atomically (write a temporary file, then rename); ``extra`` is kept
+        beside the model for the caller (:func:`robotctl.checkpoint.read_extra`)."""

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from robotctl.checkpoint import save_npz
+from robotctl.checks import require
 from robotctl.errors import CheckpointError, ConfigError
 from robotctl.learners.base import Experience, Learner, check_dims
 
@@ -52,9 +53,7 @@ class RasterConfig:
             ("gamma", 0 <= self.gamma <= 1, "in [0, 1]"),
         ]
         for name, ok, expected in checks:
-            if not ok:
-                got = getattr(self, name)
-                raise ConfigError(f"raster.{name}: expected {expected}, got {got!r}")
+            require(name, getattr(self, name), ok, expected)
 
 
 def _per_dim(name: str, values: tuple, dim: int) -> np.ndarray:
@@ -155,7 +154,7 @@ class RasterLearner(Learner):
         """An independent frozen copy of the table (the priorities never change: shared)."""
         return RasterPolicy(self.table.copy(), self.priority, self.states, self.actions)
 
-    def save(self, path: Path) -> None:
+    def save(self, path: Path, *, extra: dict | None = None) -> None:
         """Checkpoint the table and its tie-breaking priorities."""
         meta = {
             "config": asdict(self.config),
@@ -163,7 +162,7 @@ class RasterLearner(Learner):
             "action_dim": self.action_dim,
             "seed": self.seed,
         }
-        save_npz(path, self.kind, {"table": self.table, "priority": self.priority}, meta)
+        save_npz(path, self.kind, {"table": self.table, "priority": self.priority}, meta, extra)
 
     @classmethod
     def restore(cls, arrays: dict[str, np.ndarray], meta: dict, where: str) -> RasterLearner:

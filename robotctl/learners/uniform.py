@@ -52,7 +52,7 @@ class UniformLearner(Learner):
         """The (shared, stateless apart from its generator) random policy."""
         return self._policy
 
-    def save(self, path: Path) -> None:
+    def save(self, path: Path, *, extra: dict | None = None) -> None:
         """Checkpoint the generator state, so a loaded baseline continues the same sequence."""
         meta = {
             "state_dim": self.state_dim,
@@ -60,7 +60,7 @@ class UniformLearner(Learner):
             "seed": self.seed,
             "rng": self.rng.bit_generator.state,
         }
-        save_npz(path, self.kind, {}, meta)
+        save_npz(path, self.kind, {}, meta, extra)
 
     @classmethod
     def restore(cls, arrays: dict[str, np.ndarray], meta: dict, where: str) -> UniformLearner:

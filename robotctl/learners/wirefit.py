@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from robotctl.checkpoint import save_npz
+from robotctl.checks import finite, require
 from robotctl.errors import CheckpointError, ConfigError
 from robotctl.learners.base import Experience, Learner, check_dims
 from robotctl.learners.replay import REPLAY_MODES, ReplayBuffer
@@ -66,7 +67,7 @@ class WireFitConfig:
     """``eps`` of eq. 18 (> 0): keeps ``dist_i`` positive; larger values smooth Q."""
     qmax_grad: str = "exact"
     """Gradient for the best wire's value: "exact" (matches finite differences) or "skip"."""
-    target: str = "q"
+    target: str = "advantage"
     """Learning target: "q" (Q-learning) or "advantage" (advantage learning, see module doc)."""
     advantage_k: float = 0.5
     """Advantage scale ``k`` in (0, 1] for ``target="advantage"`` (1 is Q-learning)."""
@@ -94,11 +95,11 @@ class WireFitConfig:
         checks = [
             ("hidden", len(self.hidden) > 0 and all(h >= 1 for h in self.hidden), "widths >= 1"),
             ("n_wires", self.n_wires >= 1, ">= 1"),
-            ("lr", self.lr > 0, "> 0"),
+            ("lr", finite(self.lr) and self.lr > 0, "a finite number > 0"),
             ("momentum", 0 <= self.momentum < 1, "in [0, 1)"),
             ("gamma", 0 <= self.gamma <= 1, "in [0, 1]"),
-            ("smoothing", self.smoothing >= 0, ">= 0"),
-            ("eps", self.eps > 0, "> 0"),
+            ("smoothing", finite(self.smoothing) and self.smoothing >= 0, "a finite number >= 0"),
+            ("eps", finite(self.eps) and self.eps > 0, "a finite number > 0"),
             ("qmax_grad", self.qmax_grad in QMAX_GRADS, f"one of {QMAX_GRADS}"),
             ("target", self.target in TARGETS, f"one of {TARGETS}"),
             ("advantage_k", 0 < self.advantage_k <= 1, "in (0, 1]"),
@@ -107,11 +108,12 @@ class WireFitConfig:
             ("replay_capacity", self.replay_capacity >= 1, ">= 1"),
             ("batch_size", self.batch_size >= 1, ">= 1"),
             ("wire_spread", 0 < self.wire_spread < 1, "in (0, 1)"),
+            ("q_init", finite(self.q_init), "a finite number"),
+            ("state_low", all(finite(v) for v in self.state_low), "finite numbers"),
+            ("state_high", all(finite(v) for v in self.state_high), "finite numbers"),
         ]
         for name, ok, expected in checks:
-            if not ok:
-                got = getattr(self, name)
-                raise ConfigError(f"wirefit.{name}: expected {expected}, got {got!r}")
+            require(name, getattr(self, name), ok, expected)
 
 
 def _bounds(low: tuple[float, ...], high: tuple[float, ...], dim: int) -> tuple[np.ndarray, ...]:
@@ -374,7 +376,7 @@ class WireFitLearner(Learner):
         """An independent frozen copy (the weights are copied, ~2,000 floats by default)."""
         return WireFitPolicy(self.net.copy(), self.config.smoothing, self.config.eps)
 
-    def save(self, path: Path) -> None:
+    def save(self, path: Path, *, extra: dict | None = None) -> None:
         """Checkpoint weights, momentum, replay buffer and rng: a loaded learner continues
         bit-identically."""
         arrays = {"theta": self.net.theta, "velocity": self.velocity, **self.replay.arrays()}
@@ -386,7 +388,7 @@ class WireFitLearner(Learner):
             "updates": self.updates,
             "rng": self.rng.bit_generator.state,
         }
-        save_npz(path, self.kind, arrays, meta)
+        save_npz(path, self.kind, arrays, meta, extra)
 
     @classmethod
     def restore(cls, arrays: dict[str, np.ndarray], meta: dict, where: str) -> WireFitLearner:

@@ -1,8 +1,10 @@
-"""Tasks: what the robot learns. A task owns its state, reward, termination and reset."""
+"""Tasks: what the robot learns. A task owns its state, reward, termination, starts and actions."""
 
-from robotctl.tasks.base import Observation, Placement, Task
+from robotctl.tasks.base import Detections, Observation, Senses, Start, Task
 from robotctl.tasks.centre import CentreConfig, CentreTask
 
 TASKS = ("centre",)
 
-__all__ = ["TASKS", "CentreConfig", "CentreTask", "Observation", "Placement", "Task"]
+__all__ = [
+    "TASKS", "CentreConfig", "CentreTask", "Detections", "Observation", "Senses", "Start", "Task",
+]

@@ -1,16 +1,69 @@
-"""The task contract the controller loop runs."""
+"""The task contract :class:`robotctl.env.RobotEnv` runs.
+
+A task declares what it senses (:class:`Senses`), gives each episode's start (:class:`Start`),
+turns each step's sensing into an :class:`Observation`, and carries out its own actions through a
+:class:`~robotctl.motion.Motion` (timed wheels, a move completed by odometry, ...). The env stops
+the robot and senses after every action; a task never does.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.base import Sensors
+from drivers.base import Pose, Sensors
+from robotctl.errors import ConfigError
+from robotctl.motion import Motion
 
 Detections = dict[str, tuple[float, float] | None]
 """Colour name -> centroid (x, y) in full-resolution pixels, or None when not seen."""
+
+SENSOR_FIELDS = tuple(f.name for f in dataclasses.fields(Sensors) if f.name != "time_s")
+
+
+@dataclass(frozen=True)
+class Senses:
+    """What a task needs sensed after every action.
+
+    Attributes:
+        colours: landmark colours the camera must find; empty: the task uses no camera.
+        sensors: :class:`~drivers.base.Sensors` fields it reads; empty: no ``driver.read()``
+            per step (on a Thymio a read costs ~30 ms).
+    """
+
+    colours: tuple[str, ...] = ()
+    sensors: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        unknown = [s for s in self.sensors if s not in SENSOR_FIELDS]
+        if unknown:
+            raise ConfigError(f"unknown sensor {unknown[0]!r}, expected one of {SENSOR_FIELDS}")
+
+
+@dataclass(frozen=True)
+class Start:
+    """Where an episode starts: a robot pose, or for landmark tasks where the landmark appears.
+
+    A simulator places the robot there; on a real robot a :class:`~robotctl.env.Resetter` asks a
+    person to.
+
+    Attributes:
+        label: how a person is told, e.g. "orientation 2 (90 deg)".
+        heading_rad: the robot's heading, rad (world frame for ``pose``, else relative to the
+            landmark's start mark).
+        pose: absolute pose (x m, y m, heading rad), or None for a landmark start.
+        landmark: colour of the landmark that fixes the start, or None.
+        landmark_xy: where it appears, normalised image coordinates in [0, 1].
+    """
+
+    label: str
+    heading_rad: float
+    pose: Pose | None = None
+    landmark: str | None = None
+    landmark_xy: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -32,40 +85,28 @@ class Observation:
     metrics: dict[str, float] = field(default_factory=dict)
 
 
-@dataclass(frozen=True)
-class Placement:
-    """Where an episode starts: a named landmark at a normalised image point, robot heading.
-
-    A simulator places the robot there; on a real robot the tester is asked to.
-    """
-
-    colour: str
-    image_xy: tuple[float, float]
-    heading_rad: float
-    label: str
-
-
 class Task(ABC):
-    """A learning task: ``reset`` an episode, then ``observe`` after every action."""
+    """A learning task: ``start`` and ``reset`` an episode, ``act``, then ``observe``."""
 
     name: str
     state_dim: int
     action_dim: int
     steps_per_episode: int
-    colours: tuple[str, ...]
+    senses: Senses
 
     @abstractmethod
-    def placement(self, episode: int, rng: np.random.Generator) -> Placement:
-        """Where episode ``episode`` (0-based) starts."""
+    def start(self, rng: np.random.Generator) -> Start:
+        """Where the next episode starts (``rng``: that episode's own stream)."""
 
     @abstractmethod
     def reset(self) -> None:
-        """Forget the previous episode (called after the robot is placed)."""
+        """Forget the previous episode (called after the robot is at its start)."""
 
     @abstractmethod
-    def observe(self, detections: Detections, sensors: Sensors) -> Observation:
-        """Turn one step's detections and sensor reading into an observation."""
+    def act(self, action: np.ndarray, motion: Motion) -> None:
+        """Carry out ``action`` (the env stops the robot afterwards)."""
 
     @abstractmethod
-    def wheels(self, action: np.ndarray) -> tuple[float, float]:
-        """Normalised (left, right) wheel speeds for an action."""
+    def observe(self, detections: Detections, sensors: Sensors | None) -> Observation:
+        """Turn one step's detections and sensor reading (None if the task reads no sensors)
+        into an observation."""

@@ -1,0 +1,298 @@
+"""``build(config) -> Run``: the one composition root.
+
+Every way of running robotctl (``robotctl sim``, the daemon, the profiler, the Gymnasium adapter)
+turns a validated :class:`~robotctl.config.RunConfig` into the same objects here: the driver
+(``open_driver``), the camera and colour classifier the task needs, the task, the
+:class:`~robotctl.env.RobotEnv`, the learner and its background thread, the explorer, the
+:class:`~robotctl.loop.Controller`, and, given a run directory, the run store.
+
+A :class:`Run` records as it goes: every experience into ``run.db`` (batched off the control
+thread), and after every episode the episode row, the checkpoint (atomically, with the number of
+episodes it has learned) and ``summary.json``. A run killed at any moment leaves a consistent
+directory; ``resume=True`` continues it from its checkpoint: the unfinished episode is dropped
+from the store and run again, so with the lockstep clock the finished run equals an
+uninterrupted one. An interrupted run keeps the checkpoint of its last finished episode.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+
+from drivers.base import Camera, open_driver
+from robotctl import seeding
+from robotctl.checkpoint import read_extra, write_json
+from robotctl.clock import RealClock
+from robotctl.config import RunConfig, from_mapping
+from robotctl.env import PromptResetter, Resetter, RobotEnv, SimResetter
+from robotctl.errors import CheckpointError, ConfigError
+from robotctl.explore import ExploreConfig, make_explorer
+from robotctl.learners import Learner, load_checkpoint, make_learner
+from robotctl.learning import LearnerThread
+from robotctl.loop import Controller, EpisodeResult, StepRecord
+from robotctl.store import RunDirectory, RunStore
+from robotctl.tasks import CentreTask, Task
+from robotctl.vision import ColourClassifier
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT = "checkpoint.npz"
+SUMMARY = "summary.json"
+TIMING = "timing.json"
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and of the packages a run's numbers depend on."""
+    found = {"python": platform.python_version()}
+    for name in ("robotctl", "numpy", "opencv-python-headless", "pymunk", "dbus-next"):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            found[name] = metadata.version(name)
+    return found
+
+
+def stored_config(directory: Path) -> RunConfig:
+    """The configuration a run directory was started with (for ``--resume``)."""
+    with RunStore.open(Path(directory) / "run.db") as store:
+        data = store.run_info()["config"]
+    return from_mapping(RunConfig, data, str(Path(directory) / "run.db"))
+
+
+def make_task(config: RunConfig, image_size: tuple[int, int]) -> Task:
+    """The task ``config.run.task`` names."""
+    if config.run.task == "centre":
+        return CentreTask(config.centre, image_size, config.loop.action_time_s)
+    raise ConfigError(f"run.task: unknown task {config.run.task!r}")
+
+
+def _learner_config(config: RunConfig):
+    return {"wirefit": config.wirefit, "raster": config.raster}.get(config.run.learner)
+
+
+def _first_difference(a: object, b: object, where: str = "") -> str:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b)):
+            if a.get(key) != b.get(key):
+                return _first_difference(a.get(key), b.get(key), f"{where}.{key}".lstrip("."))
+    return f"{where} ({a!r} there, {b!r} now)"
+
+
+@dataclass
+class Run:
+    """A built run: its env, learner, controller and (with a directory) its records.
+
+    Use it as a context manager; :meth:`execute` runs the remaining episodes.
+    """
+
+    config: RunConfig
+    env: RobotEnv
+    learner: Learner
+    thread: LearnerThread
+    controller: Controller
+    directory: RunDirectory | None = None
+    store: RunStore | None = None
+    results: list[EpisodeResult] = field(default_factory=list)
+    previous: dict[str, float] = field(default_factory=dict)
+    _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
+    _wall0: float = field(default_factory=time.monotonic)
+
+    @property
+    def out(self) -> Path | None:
+        return self.directory.path if self.directory is not None else None
+
+    def execute(self, on_episode: Callable[[EpisodeResult], None] | None = None) -> dict:
+        """Run the episodes not yet done; returns the summary (also written to summary.json).
+
+        After every episode its row and experiences are committed to the store, then the
+        checkpoint and summary.json are written; the motors stop on every way out.
+        """
+        cpu0, steps0 = time.process_time(), self.controller.steps
+
+        def finished(e: EpisodeResult) -> None:
+            self.results.append(e)
+            if self.store is not None:
+                self.store.add_episode(e.to_json())
+                self.store.flush()
+            if self.out is not None:
+                self.thread.save(self.out / CHECKPOINT, extra={"episodes": len(self.results)})
+                write_json(self.out / SUMMARY, self.summary())
+            if on_episode is not None:
+                on_episode(e)
+
+        try:
+            with self.thread:
+                self.controller.run(
+                    self.config.run.episodes, first=len(self.results), on_episode=finished
+                )
+        finally:
+            if self.store is not None:
+                self.store.flush()
+            if self.out is not None:
+                write_json(self.out / SUMMARY, self.summary())
+                steps, cpu = self.controller.steps - steps0, time.process_time() - cpu0
+                write_json(self.out / TIMING, {
+                    "wall_s": time.monotonic() - self._wall0, "cpu_s": cpu, "steps": steps,
+                    "cpu_ms_per_step": 1000 * cpu / max(1, steps),
+                })
+        return self.summary()
+
+    def summary(self) -> dict:
+        """The run so far: ``summary.json``'s content."""
+        spec = self.config.run
+        offered = self.previous.get("offered", 0) + self.thread.offered
+        learned = self.previous.get("learned", 0) + self.thread.learned
+        return {
+            "task": spec.task,
+            "learner": spec.learner,
+            "seed": spec.seed,
+            "clock": spec.clock,
+            "wall_s": round(self.previous.get("wall_s", 0.0) + time.monotonic() - self._wall0, 3),
+            "complete": len(self.results) == spec.episodes,
+            "experiences_offered": offered,
+            "experiences_learned": learned,
+            "experiences_dropped": offered - learned,
+            "steps": sum(e.steps for e in self.results),
+            "config": self.config.to_json(),
+            "episodes": [e.to_json() for e in self.results],
+        }
+
+    def close(self) -> None:
+        """Stop the robot, close the store, the driver and camera, and release the directory."""
+        self._stack.close()
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def build(
+    config: RunConfig,
+    *,
+    out: Path | None = None,
+    resume: bool = False,
+    force: bool = False,
+    resetter: Resetter | None = None,
+    source: str = "config",
+) -> Run:
+    """Turn ``config`` into a :class:`Run` (see the module docstring).
+
+    Args:
+        config: the validated configuration.
+        out: run directory to record into (None: record nothing).
+        resume: continue the run in ``out`` (its config must equal ``config``).
+        force: replace a run already in ``out``.
+        resetter: how a real robot gets to its starts (default: ask at the terminal); a
+            simulator always places its robot itself.
+        source: what ``config`` came from, named in error messages.
+
+    Everything that can be checked is checked before the robot link is opened; whatever was
+    opened is closed again if a later step fails.
+    """
+    spec = config.run
+    with contextlib.ExitStack() as stack:
+        directory = store = None
+        results: list[EpisodeResult] = []
+        previous: dict[str, float] = {}
+        checkpoint = None
+        if out is not None:
+            directory = stack.enter_context(RunDirectory(Path(out), resume=resume, force=force))
+            if resume:
+                store = stack.enter_context(RunStore.open(directory.db_path))
+                before = json.loads(json.dumps(store.run_info()["config"]))
+                now = json.loads(json.dumps(config.to_json()))
+                if before != now:
+                    raise ConfigError(f"{directory.path}: cannot resume with another configuration:"
+                                      f" {_first_difference(before, now)}")
+                path = directory.path / CHECKPOINT
+                done = read_extra(path).get("episodes", 0) if path.exists() else 0
+                store.truncate(done)
+                results = [EpisodeResult.from_json(row) for row in store.episodes()]
+                if len(results) != done:
+                    raise CheckpointError(f"{path}: holds {done} episodes, the store "
+                                          f"{len(results)}: the run directory is inconsistent")
+                counts = store.counts()
+                previous = {"offered": counts["experiences"], "learned": counts["learned"],
+                            "wall_s": _previous_wall(directory.path / SUMMARY)}
+                checkpoint = path if done else None
+            else:
+                store = stack.enter_context(RunStore.create(
+                    directory.db_path, config=config.to_json(), seed=spec.seed,
+                    versions=versions()))
+        simulated = spec.driver_url.startswith("sim:")
+        if spec.camera == "sim" and not simulated:
+            raise ConfigError(f"{source}: run.camera: 'sim' needs a sim:// driver, got "
+                              f"{spec.driver_url!r}; name a camera (opencv:0, picamera2, "
+                              "replay:DIR)")
+        if not spec.classifier and spec.camera != "sim":
+            raise ConfigError(f"{source}: run.classifier: a real camera needs a colour "
+                              "classifier file (make one with robotctl calibrate)")
+        classifier = ColourClassifier.load(Path(spec.classifier)) if spec.classifier else None
+
+        sim_options = {"realtime": spec.clock == "realtime"} if simulated else {}
+        driver = stack.enter_context(open_driver(spec.driver_url, **sim_options))
+        sim = driver.simulation
+        camera: Camera | None = None
+        if sim is not None and spec.camera == "sim":
+            camera, image_size = sim.camera, sim.camera.size
+        else:
+            from robotctl.vision.cameras import open_camera
+
+            image_size = spec.image_size
+            camera = stack.enter_context(
+                open_camera(spec.camera, width=image_size[0], height=image_size[1]))
+        if classifier is None:
+            classifier = ColourClassifier.fit(sim.calibration_samples())
+        task = make_task(config, image_size)
+        unknown = [c for c in task.senses.colours if c not in classifier.names]
+        if unknown:
+            raise ConfigError(f"{source}: {spec.task}.colour: {unknown[0]!r} is not a colour the "
+                              f"classifier knows ({', '.join(classifier.names)})")
+        env = RobotEnv(
+            driver=driver, task=task,
+            clock=sim.clock if sim is not None else RealClock(),
+            resetter=SimResetter(sim) if sim is not None else (resetter or PromptResetter()),
+            camera=camera, classifier=classifier, config=config.loop, seed=spec.seed,
+        )
+        if checkpoint is not None:
+            learner = load_checkpoint(checkpoint)
+            if learner.kind != spec.learner:
+                raise CheckpointError(f"{checkpoint}: holds a {learner.kind!r} learner, the "
+                                      f"run's is {spec.learner!r}")
+        else:
+            learner = make_learner(spec.learner, state_dim=task.state_dim,
+                                   action_dim=task.action_dim, config=_learner_config(config),
+                                   seed=seeding.integer(spec.seed, "learner"))
+        # The random baseline acts uniformly at random by itself: nothing to explore on top.
+        explore = ExploreConfig(mode="none") if spec.learner == "random" else config.explore
+        thread = LearnerThread(learner, lockstep=spec.clock == "lockstep")
+        hooks = [_recorder(store, env)] if store is not None else []
+        controller = Controller(env=env, learner=thread,
+                                explorer=make_explorer(explore, learner=spec.learner),
+                                seed=spec.seed, hooks=hooks)
+        return Run(config, env, learner, thread, controller, directory, store, results,
+                   previous, stack.pop_all())
+
+
+def _recorder(store: RunStore, env: RobotEnv) -> Callable[[StepRecord], None]:
+    """A step hook that queues every experience for the store (non-blocking)."""
+    def record(r: StepRecord) -> None:
+        e = r.experience
+        store.add_experience(episode=r.episode, step=r.step, state=e.state, action=e.action,
+                             reward=e.reward, next_state=e.next_state, done=e.done,
+                             time_s=r.info["time_s"], learned=r.learned)
+    return record
+
+
+def _previous_wall(summary: Path) -> float:
+    try:
+        return float(json.loads(summary.read_text())["wall_s"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0.0

@@ -1,0 +1,54 @@
+"""Motion: how a task moves the robot while it carries out one action.
+
+A task's :meth:`~robotctl.tasks.base.Task.act` gets a :class:`Motion` and uses it to drive:
+timed wheels (:meth:`Motion.drive`) or a move completed by odometry (:meth:`Motion.drive_until`).
+It never stops or senses for the step itself: :class:`robotctl.env.RobotEnv` stops the motors,
+waits the settle time and only then senses, in one place, whatever the task did.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from drivers.base import Driver, Sensors
+from robotctl.clock import Clock
+from robotctl.errors import DriverTimeout
+
+
+class Motion:
+    """Wheel commands held on ``clock``'s time for the robot behind ``driver``."""
+
+    def __init__(self, driver: Driver, clock: Clock) -> None:
+        self.driver, self.clock = driver, clock
+
+    def drive(self, left: float, right: float, seconds: float) -> None:
+        """Hold normalised wheel speeds (each in [-1, 1]) for ``seconds`` (> 0)."""
+        self.driver.set_wheels(left, right)
+        self.clock.sleep(seconds)
+
+    def drive_until(
+        self,
+        left: float,
+        right: float,
+        done: Callable[[Sensors], bool],
+        *,
+        timeout_s: float,
+        poll_s: float = 0.02,
+    ) -> Sensors:
+        """Hold the wheels until ``done(reading)`` is true, reading every ``poll_s`` seconds.
+
+        Returns the reading that ended the move. Raises DriverTimeout (motors still running:
+        the env stops them) when ``timeout_s`` passes first, e.g. a robot pushing a wall.
+        """
+        start = self.clock.now()
+        self.driver.set_wheels(left, right)
+        self.clock.sleep(poll_s)
+        reading = self.driver.read()
+        while not done(reading):
+            if self.clock.now() - start >= timeout_s:
+                raise DriverTimeout(
+                    f"{self.driver.url}: move not completed within {timeout_s:g} s"
+                )
+            self.clock.sleep(poll_s)
+            reading = self.driver.read()
+        return reading
