@@ -215,7 +215,7 @@ class Driver(ABC):
         try:
             self.stop()
         except DriverError as e:
-            log.warning("%s: could not stop the motors while closing: %s", self.url, e)
+            log.warning("could not stop the motors while closing: %s", e)  # e names the link
         finally:
             self._closed = True
             self._close()

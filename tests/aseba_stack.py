@@ -218,12 +218,26 @@ class AsebaStack:
         """Start the bus, the playground and medulla; wait until medulla lists the node."""
         deadline = time.monotonic() + timeout_s
         self.start_bus(timeout_s)
+        self.start_playground(timeout_s=deadline - time.monotonic())
+        self.start_medulla(timeout_s=deadline - time.monotonic())
+
+    def start_playground(self, timeout_s: float = 10.0) -> None:
+        """Start the playground (again) on the stack's node port; wait until it listens."""
+        deadline = time.monotonic() + timeout_s
         world = self.root / "world.playground"
         world.write_text(world_file(self.node_port, **self._world))
         self._playground = self._spawn("playground", ["asebaplayground", str(world)])
         self._wait("asebaplayground listening on its TCP port", "playground",
                    lambda: "0A" in _tcp_states(self.node_port), deadline)
-        self.start_medulla(timeout_s=deadline - time.monotonic())
+
+    def kill_playground(self) -> float:
+        """SIGKILL the playground, its node dying mid-use; return ``time.monotonic()`` of the
+        kill. Medulla keeps the node listed and keeps accepting commands for it."""
+        proc, self._playground = self._playground, None
+        proc.kill()
+        killed = time.monotonic()
+        proc.wait(5)
+        return killed
 
     def start_bus(self, timeout_s: float = 10.0) -> None:
         """Start only the private session bus (and the peer on it)."""

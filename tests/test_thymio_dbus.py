@@ -1,6 +1,7 @@
 """drivers.thymio_dbus: URL parsing and scaling, then the real stack (dbus-daemon, a headless
 asebaplayground and asebamedulla, see tests/aseba_stack.py): commands, sensing, the on-robot
-dead-man timer, medulla restarts and missing bus / service / node.
+dead-man timer, medulla restarts and hangs, a node that dies (its playground killed), missing
+bus / service / node, and error messages that name the URL once.
 
 The stack is observed through an independent D-Bus connection (``stack.peer``) and dbus-monitor.
 A missing component skips these tests, or fails them under ROBOTCTL_REQUIRE_COMPONENTS=1.
@@ -8,6 +9,7 @@ A missing component skips these tests, or fails them under ROBOTCTL_REQUIRE_COMP
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import selectors
@@ -23,6 +25,8 @@ import pytest
 
 from drivers import DriverError, DriverURL, open_driver, thymio_dbus
 from drivers.thymio_dbus import (
+    BEAT_INDEX,
+    BEAT_MS,
     SENSORS_VARIABLE,
     ThymioOptions,
     parse_url,
@@ -111,7 +115,10 @@ def test_render_script_fills_the_template(watchdog_ms: int, tick_ms: int, ticks:
     assert f'<constant value="{tick_ms}" name="TICK_MS"/>' in text
     assert f'<constant value="{ticks}" name="WATCHDOG_TICKS"/>' in text
     assert '<node nodeId="7" name="bot &quot;1&quot; &lt;a&amp;b&gt;">' in text
-    assert f"var {SENSORS_VARIABLE}[14]" in text
+    assert f"var {SENSORS_VARIABLE}[15]" in text
+    assert f'<constant value="{BEAT_MS}" name="BEAT_MS"/>' in text
+    assert "timer.period[1] = BEAT_MS" in text
+    assert f"{SENSORS_VARIABLE}[{BEAT_INDEX}] = ({SENSORS_VARIABLE}[{BEAT_INDEX}] + 1)" in text
 
 
 # -- missing bus, service, node -------------------------------------------------------------
@@ -189,6 +196,7 @@ def test_read_is_one_get_variable_with_every_sensor(
     peer = shared_stack.peer
     with open_driver(shared_stack.url()) as drv, CallMonitor(shared_stack) as monitor:
         drv.stop()  # nothing held, so the keep-alive sends nothing meanwhile
+        drv.read()  # and a read answered within POLL_S keeps the node watcher quiet
         peer.call("PingNetwork")
         readings = [drv.read() for _ in range(3)]
         peer.call("PingNetwork")
@@ -355,3 +363,193 @@ def test_a_hung_medulla_times_out(tmp_path: Path) -> None:
             os.kill(stack.medulla.pid, signal.SIGCONT)
         drv.set_wheels(-0.1, 0.1)
         assert target(stack) == (-50, 50)
+
+
+def test_a_hung_medulla_costs_each_call_one_timeout_and_is_not_a_dead_node(
+    tmp_path: Path,
+) -> None:
+    # watchdog 300 ms: the keep-alive re-sends every 100 ms, so once medulla hangs its wheels
+    # event is waiting for a reply (holding the lock) whenever a caller comes.
+    with running_stack(tmp_path) as stack, \
+            open_driver(stack.url(timeout_s=1.0, watchdog_ms=300)) as drv:
+        drv.set_wheels(0.1, -0.1)
+        os.kill(stack.medulla.pid, signal.SIGSTOP)
+        try:
+            time.sleep(0.3)
+            times = []
+            for attempt in (lambda: drv.set_wheels(0.2, -0.2), drv.read, drv.stop,
+                            lambda: drv.set_wheels(0.2, -0.2)):
+                began = time.monotonic()
+                with pytest.raises(DriverTimeout, match="no reply within 1 s"):
+                    attempt()
+                times.append(time.monotonic() - began)
+            assert max(times) < drv.timeout_s + 0.3, times  # never a keep-alive wait plus ours
+            assert min(times) > 0.5 * drv.timeout_s, times  # it did wait for medulla
+            # Medulla awake for a moment between hangs answers what waited (the watcher's
+            # GetNodesList too), not the node's reply: that must not make the node dead.
+            for _ in range(3):
+                os.kill(stack.medulla.pid, signal.SIGCONT)
+                stack.peer.call("GetNodesList")  # after what the driver sent before
+                os.kill(stack.medulla.pid, signal.SIGSTOP)
+                time.sleep(0.6)
+        finally:
+            os.kill(stack.medulla.pid, signal.SIGCONT)
+        # Hung for over 5 s, far past the dead-node threshold: still not taken for dead.
+        drv.set_wheels(-0.1, 0.1)
+        assert target(stack) == (-50, 50)
+        assert "dead" not in repr(drv)
+
+
+def drive_until_it_fails(drv: thymio_dbus.ThymioDBusDriver, killed: float,
+                         limit_s: float = 3.0) -> DriverDisconnected:
+    """Re-send a command every 50 ms, as a controller does, until the driver raises."""
+    while time.monotonic() - killed < limit_s:
+        try:
+            drv.set_wheels(0.3, -0.3)
+        except DriverDisconnected as e:
+            return e
+        time.sleep(0.05)
+    pytest.fail(f"the driver never noticed the dead node within {limit_s} s")
+
+
+def test_a_dead_node_fails_the_next_calls_and_a_new_medulla_revives_it(tmp_path: Path) -> None:
+    with running_stack(tmp_path) as stack, open_driver(stack.url(timeout_s=2)) as drv:
+        drv.set_wheels(0.3, -0.3)
+        assert target(stack) == (150, -150)
+        time.sleep(0.5)  # the watcher has seen the heartbeat advance a few times
+        killed = stack.kill_playground()
+        error = drive_until_it_fails(drv, killed)
+        assert time.monotonic() - killed < 1.5
+        assert f"node '{NODE}' stopped answering" in str(error)
+        assert str(error).count(drv.url) == 1
+        assert "dead" in repr(drv)
+        for attempt in (drv.stop, drv.read, lambda: drv.set_wheels(0.1, 0.1)):
+            began = time.monotonic()
+            with pytest.raises(DriverDisconnected, match="stopped answering"):
+                attempt()
+            assert time.monotonic() - began < 0.1  # at once, not after a timeout
+
+        # Medulla does not reconnect to a restarted playground; a new medulla does, and the
+        # next command reloads the program.
+        stack.stop_medulla()
+        stack.start_playground()
+        stack.start_medulla()
+        drv.set_wheels(0.2, -0.2)
+        assert target(stack) == (100, -100)
+        assert "loaded" in repr(drv)
+        time.sleep(1.0)  # the watcher sees the new node's heartbeat
+        drv.set_wheels(-0.2, 0.2)
+        assert target(stack) == (-100, 100)
+
+
+def test_a_read_waiting_for_a_dead_node_fails_when_it_is_seen_dead(tmp_path: Path) -> None:
+    # Nothing held and a long timeout: only the watcher can end the read, well before 5 s.
+    with running_stack(tmp_path) as stack, open_driver(stack.url(timeout_s=5)) as drv:
+        drv.read()
+        killed = stack.kill_playground()
+        with pytest.raises(DriverDisconnected, match="stopped answering"):
+            drv.read()  # medulla never answers GetVariable for a dead node
+        assert time.monotonic() - killed < 1.5
+        began = time.monotonic()
+        drv.close()
+        assert time.monotonic() - began < 0.5
+
+
+def test_robotctl_drive_fails_in_one_line_when_the_node_dies(tmp_path: Path) -> None:
+    with running_stack(tmp_path) as stack:
+        url = stack.url()
+        child = subprocess.Popen(
+            [sys.executable, "-m", "robotctl.cli", "drive", "--driver", url,
+             "--left", "0.3", "--right", "0.3", "--seconds", "10"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            env={**stack.env, "PYTHONPATH": str(REPO)},
+        )
+        try:
+            stack.peer.wait_until("the robot driving",
+                                  lambda: child.poll() is not None or target(stack) == (150, 150),
+                                  15)
+            assert child.poll() is None, child.communicate()
+            killed = stack.kill_playground()
+            out, err = child.communicate(timeout=8)
+            failed_after = time.monotonic() - killed
+        finally:
+            child.kill()
+            child.communicate()
+        assert child.returncode == 1, (out, err)
+        assert failed_after < 2.0  # not the remaining drive time
+        errors = [line for line in err.splitlines() if "error:" in line]
+        assert len(errors) == 1 and errors[0] == err.splitlines()[-1], err
+        assert errors[0].startswith("robotctl drive: error: ")
+        assert "stopped answering" in errors[0] and errors[0].count(url) == 1
+        assert "Traceback" not in err and "stopped" not in out
+
+
+def test_every_error_names_the_url_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture,
+) -> None:
+    errors: list[tuple[str, DriverError]] = []
+
+    def expect(kind: type[DriverError], url: str, attempt: object) -> None:
+        with pytest.raises(kind) as info:
+            attempt()  # type: ignore[operator]
+        errors.append((url, info.value))
+
+    caplog.set_level(logging.DEBUG, logger="drivers.thymio_dbus")
+    no_bus = f"thymio+dbus://session/{NODE}?address=unix:path={tmp_path / 'no-bus'}&timeout_s=1"
+    expect(DriverNotFound, no_bus, lambda: open_driver(no_bus))
+    with running_stack(tmp_path / "stack") as stack:
+        nonode = stack.url("nonode", timeout_s=0.5)
+        expect(DriverNotFound, nonode, lambda: open_driver(nonode))
+        url = stack.url(timeout_s=0.5)
+
+        broken = tmp_path / "broken.aesl"
+        broken.write_text(thymio_dbus.SCRIPT_TEMPLATE.read_text().replace(
+            "robotctl.ticks = WATCHDOG_TICKS", "robotctl.ticks = = WATCHDOG_TICKS"))
+        with monkeypatch.context() as m:
+            m.setattr(thymio_dbus, "SCRIPT_TEMPLATE", broken)
+            expect(DriverProtocolError, url, lambda: open_driver(url))
+
+        drv = open_driver(url)
+        drv.set_wheels(0.1, -0.1)
+        os.kill(stack.medulla.pid, signal.SIGSTOP)
+        try:
+            expect(DriverTimeout, url, drv.read)
+            expect(DriverTimeout, url, lambda: drv.set_wheels(0.1, -0.1))
+        finally:
+            os.kill(stack.medulla.pid, signal.SIGCONT)
+        drv.set_wheels(0.1, -0.1)
+        errors.append((url, drive_until_it_fails(drv, stack.kill_playground())))
+        expect(DriverDisconnected, url, drv.read)
+
+        stack.stop_medulla()
+        expect(DriverDisconnected, url, lambda: drv.set_wheels(0.1, 0.1))
+        expect(DriverNotFound, url, lambda: open_driver(url))
+        drv.close()
+        expect(DriverError, url, drv.read)
+
+    kinds = {type(e) for _, e in errors}
+    assert kinds == {DriverNotFound, DriverProtocolError, DriverTimeout, DriverDisconnected,
+                     DriverError}
+    for used, e in errors:
+        assert str(e).count(used) == 1, str(e)
+        assert "\n" not in str(e)
+    logged = [r.getMessage() for r in caplog.records if r.name == "drivers.thymio_dbus"]
+    assert any("keep-alive failed" in m for m in logged)  # the hang made it log
+    for message in logged:
+        assert message.count(url) <= 1, message
+
+
+def test_a_program_loaded_by_someone_else_is_reloaded_not_taken_for_a_dead_node(
+    shared_stack: AsebaStack, tmp_path: Path,  # noqa: F811
+) -> None:
+    other = tmp_path / "other.aesl"
+    other.write_text('<!DOCTYPE aesl-source>\n<network>\n<keywords flag="true"/>\n'
+                     f'<node nodeId="1" name="{NODE}">\nvar other = 1\n</node>\n</network>\n')
+    with open_driver(shared_stack.url()) as drv:
+        drv.stop()
+        shared_stack.peer.call("LoadScripts", "s", (str(other),))  # Aseba Studio would do this
+        time.sleep(1.5)  # the watcher's heartbeat reads are refused meanwhile
+        assert "dead" not in repr(drv)
+        drv.set_wheels(0.2, -0.2)
+        assert target(shared_stack) == (100, -100)
+        assert len(shared_stack.peer.get(SENSORS_VARIABLE)) == thymio_dbus.SENSORS_LENGTH

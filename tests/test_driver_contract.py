@@ -1,0 +1,224 @@
+"""One Driver contract, run against every link (see drivers/base.py and docs/design.md).
+
+Three links, each watched from the robot's side rather than through the driver under test:
+
+* ``sim``: the simulator (``sim://centre?seed=0``) and its ``commands`` log;
+* ``thymio``: the Thymio through a real asebamedulla and headless playground
+  (tests/aseba_stack.py): motor targets read by an independent D-Bus client, wheel events
+  counted by dbus-monitor;
+* ``khepera``: the Khepera II emulator on a real pty (tests/khepera_emulator.py) and the
+  command lines it received.
+
+Every case starts the components it needs; a missing aseba component skips the Thymio cases
+(fails them under ROBOTCTL_REQUIRE_COMPONENTS=1). Commands spin the robot on the spot, so the
+Thymio shared by this module stays in the middle of its arena.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import pytest
+
+from drivers import Driver, DriverError, Sensors, open_driver
+from tests.aseba_stack import (
+    AsebaStack,
+    CallMonitor,
+    require_components,
+    shared_stack,  # noqa: F401 (a fixture)
+)
+from tests.khepera_emulator import KheperaEmulator
+
+BAD_COMMANDS = [(1.5, 0.0), (math.nan, 0.0), (-1.01, 0.0), (0.0, 1.5)]
+
+
+class Link:
+    """A robot link under test: opens drivers and watches the robot they drive."""
+
+    name = ""
+    # Sensors field -> expected length (None: the field must be None, 0: empty); fields not
+    # named are not part of this link's contract.
+    fields: dict[str, int | None] = {}
+
+    def __init__(self) -> None:
+        self.opened: list[Driver] = []
+
+    def open(self) -> Driver:
+        driver = self._open()
+        self.opened.append(driver)
+        return driver
+
+    def _open(self) -> Driver:
+        raise NotImplementedError
+
+    def motors(self) -> tuple[float, float]:
+        """The wheel speeds the robot was last told, normalised, as the robot side has them."""
+        raise NotImplementedError
+
+    def sent(self) -> int:
+        """How many wheel commands have reached the robot so far."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        for driver in self.opened:
+            driver.close()
+
+
+class SimLink(Link):
+    name = "sim"
+    fields = {"odometry": 3}
+
+    def _open(self) -> Driver:
+        return open_driver("sim://centre?seed=0")
+
+    def motors(self) -> tuple[float, float]:
+        commands = self.opened[-1].commands  # type: ignore[attr-defined]
+        return commands[-1][1:] if commands else (0.0, 0.0)
+
+    def sent(self) -> int:
+        return len(self.opened[-1].commands)  # type: ignore[attr-defined]
+
+
+class ThymioLink(Link):
+    name = "thymio"
+    fields = {"proximity": 7, "ground": 2, "acceleration": 3, "ambient": 0, "odometry": None}
+
+    def __init__(self, stack: AsebaStack) -> None:
+        super().__init__()
+        self.stack = stack
+        self.monitor = CallMonitor(stack)
+        self.pings = 0
+
+    def _open(self) -> Driver:
+        return open_driver(self.stack.url(max_speed=500))
+
+    def motors(self) -> tuple[float, float]:
+        get = self.stack.peer.get
+        return get("motor.left.target")[0] / 500, get("motor.right.target")[0] / 500
+
+    def sent(self) -> int:
+        # A ping from the peer, seen by the monitor, marks "now": every call the driver
+        # finished before it is in the log before the ping.
+        peer = self.stack.peer
+        peer.call("PingNetwork")
+        self.pings += 1
+        calls = self.monitor.wait_for(peer.name, "PingNetwork", self.pings)
+        last = max(i for i, c in enumerate(calls)
+                   if c.sender == peer.name and c.member == "PingNetwork")
+        return sum(c.member == "SendEventName" for c in calls[:last])
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self.monitor.close()
+
+
+class KheperaLink(Link):
+    name = "khepera"
+    fields = {"proximity": 8, "ambient": 8, "odometry": 3, "ground": 0, "acceleration": 0}
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.emu = KheperaEmulator(proximity=(5,) * 8)
+
+    def _open(self) -> Driver:
+        return open_driver(self.emu.url(max_speed=10))
+
+    def motors(self) -> tuple[float, float]:
+        left, right = self.emu.speeds
+        return left / 10, right / 10
+
+    def sent(self) -> int:
+        return len(self.emu.lines("D"))
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self.emu.close()
+
+
+@pytest.fixture(params=["sim", "thymio", "khepera"])
+def link(request: pytest.FixtureRequest) -> Iterator[Link]:
+    if request.param == "sim":
+        made: Link = SimLink()
+    elif request.param == "thymio":
+        require_components()
+        made = ThymioLink(request.getfixturevalue("shared_stack"))
+    else:
+        made = KheperaLink()
+    try:
+        yield made
+    finally:
+        made.close()
+
+
+def test_close_stops_the_motors(link: Link) -> None:
+    driver = link.open()
+    driver.set_wheels(0.4, -0.4)
+    assert link.motors() == pytest.approx((0.4, -0.4))
+    driver.close()
+    assert driver.closed
+    assert link.motors() == (0.0, 0.0)  # at once: not the Thymio's own dead-man timer
+
+
+def test_close_twice_is_safe_and_sends_nothing_more(link: Link) -> None:
+    driver = link.open()
+    driver.set_wheels(-0.2, 0.2)
+    driver.close()
+    sent = link.sent()
+    driver.close()
+    assert driver.closed and link.sent() == sent
+    assert link.motors() == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("bad", BAD_COMMANDS, ids=["1.5", "nan", "-1.01", "right-1.5"])
+def test_out_of_range_commands_raise_and_send_nothing(
+    link: Link, bad: tuple[float, float]
+) -> None:
+    driver = link.open()
+    driver.stop()
+    sent = link.sent()
+    with pytest.raises(ValueError, match="wheel speed must be in"):
+        driver.set_wheels(*bad)
+    assert link.sent() == sent
+    assert link.motors() == (0.0, 0.0)
+
+
+def test_use_after_close_raises_driver_error(link: Link) -> None:
+    driver = link.open()
+    driver.close()
+    sent = link.sent()
+    for call in (driver.read, driver.stop, lambda: driver.set_wheels(0.1, 0.1)):
+        with pytest.raises(DriverError, match="closed"):
+            call()
+    assert link.sent() == sent
+
+
+def test_read_returns_the_sensors_of_the_link(link: Link) -> None:
+    driver = link.open()
+    driver.set_wheels(0.3, -0.3)
+    readings = [driver.read(), driver.read()]
+    for s in readings:
+        assert isinstance(s, Sensors)
+        assert math.isfinite(s.time_s)
+        assert len(s.wheel_speeds) == 2 and all(math.isfinite(v) for v in s.wheel_speeds)
+        for name, length in link.fields.items():
+            value = getattr(s, name)
+            if length is None:
+                assert value is None, name
+            else:
+                assert value is not None and len(value) == length, (name, value)
+                assert all(isinstance(v, float) and math.isfinite(v) for v in value), name
+    assert readings[0].time_s <= readings[1].time_s
+
+
+def test_the_context_manager_stops_the_motors_on_an_exception(link: Link) -> None:
+    with pytest.raises(RuntimeError, match="boom"), link.open() as driver:
+        driver.set_wheels(-0.3, 0.3)
+        assert link.motors() == pytest.approx((-0.3, 0.3))
+        raise RuntimeError("boom")
+    assert driver.closed
+    assert link.motors() == (0.0, 0.0)
