@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import os
 import platform
 import time
 from collections.abc import Callable
@@ -32,7 +33,7 @@ from robotctl.checkpoint import read_extra, write_json
 from robotctl.clock import RealClock
 from robotctl.config import RunConfig, from_mapping
 from robotctl.env import PromptResetter, Resetter, RobotEnv, SimResetter
-from robotctl.errors import CheckpointError, ConfigError
+from robotctl.errors import CheckpointError, ConfigError, DriverError
 from robotctl.explore import ExploreConfig, make_explorer
 from robotctl.learners import Learner, load_checkpoint, make_learner
 from robotctl.learning import LearnerThread
@@ -44,6 +45,7 @@ from robotctl.vision import ColourClassifier
 log = logging.getLogger(__name__)
 
 CHECKPOINT = "checkpoint.npz"
+PREVIOUS_CHECKPOINT = "checkpoint.prev.npz"
 SUMMARY = "summary.json"
 TIMING = "timing.json"
 
@@ -106,13 +108,27 @@ class Run:
     def out(self) -> Path | None:
         return self.directory.path if self.directory is not None else None
 
-    def execute(self, on_episode: Callable[[EpisodeResult], None] | None = None) -> dict:
+    def execute(
+        self,
+        on_episode: Callable[[EpisodeResult], None] | None = None,
+        *,
+        keep_partial: bool = False,
+    ) -> dict:
         """Run the episodes not yet done; returns the summary (also written to summary.json).
 
         After every episode its row and experiences are committed to the store, then the
         checkpoint and summary.json are written; the motors stop on every way out.
+
+        Args:
+            on_episode: called with every finished episode.
+            keep_partial: an episode cut short by a signal or a lost link is recorded as
+                finished (outcome "interrupted" or "disconnected") and checkpointed, so a resumed
+                run goes on with the next one (the daemon: nothing the robot learned is lost).
+                Without it the unfinished episode is run again on resume (lockstep runs then
+                equal uninterrupted ones).
         """
         cpu0, steps0 = time.process_time(), self.controller.steps
+        spec = self.config.run
 
         def finished(e: EpisodeResult) -> None:
             self.results.append(e)
@@ -120,16 +136,27 @@ class Run:
                 self.store.add_episode(e.to_json())
                 self.store.flush()
             if self.out is not None:
-                self.thread.save(self.out / CHECKPOINT, extra={"episodes": len(self.results)})
+                every = self.config.daemon.checkpoint_every
+                if len(self.results) % every == 0 or len(self.results) == spec.episodes or (
+                        e.outcome in ("interrupted", "disconnected")):
+                    self._checkpoint()
                 write_json(self.out / SUMMARY, self.summary())
             if on_episode is not None:
                 on_episode(e)
 
         try:
             with self.thread:
-                self.controller.run(
-                    self.config.run.episodes, first=len(self.results), on_episode=finished
-                )
+                try:
+                    self.controller.run(
+                        self.config.run.episodes, first=len(self.results), on_episode=finished
+                    )
+                except (DriverError, KeyboardInterrupt) as e:
+                    cut = "disconnected" if isinstance(e, DriverError) else "interrupted"
+                    partial = self.controller.in_progress(cut) if keep_partial else None
+                    if partial is not None:
+                        self.thread.stop()  # the last update lands before the checkpoint
+                        finished(partial)
+                    raise
         finally:
             if self.store is not None:
                 self.store.flush()
@@ -141,6 +168,20 @@ class Run:
                     "cpu_ms_per_step": 1000 * cpu / max(1, steps),
                 })
         return self.summary()
+
+    def _checkpoint(self) -> None:
+        """Write the checkpoint, keeping the previous one beside it (resume falls back to it).
+
+        The previous file becomes ``checkpoint.prev.npz`` through a hard link, so that at every
+        instant ``checkpoint.npz`` exists and is complete.
+        """
+        path, previous = self.out / CHECKPOINT, self.out / PREVIOUS_CHECKPOINT
+        if path.exists():
+            link = previous.with_name(f".{previous.name}.{os.getpid()}.link")
+            link.unlink(missing_ok=True)
+            os.link(path, link)
+            os.replace(link, previous)
+        self.thread.save(path, extra={"episodes": len(self.results)})
 
     def summary(self) -> dict:
         """The run so far: ``summary.json``'s content."""
@@ -211,17 +252,15 @@ def build(
                 if before != now:
                     raise ConfigError(f"{directory.path}: cannot resume with another configuration:"
                                       f" {_first_difference(before, now)}")
-                path = directory.path / CHECKPOINT
-                done = read_extra(path).get("episodes", 0) if path.exists() else 0
+                checkpoint, done = latest_checkpoint(directory.path)
                 store.truncate(done)
                 results = [EpisodeResult.from_json(row) for row in store.episodes()]
                 if len(results) != done:
-                    raise CheckpointError(f"{path}: holds {done} episodes, the store "
+                    raise CheckpointError(f"{checkpoint}: holds {done} episodes, the store "
                                           f"{len(results)}: the run directory is inconsistent")
                 counts = store.counts()
                 previous = {"offered": counts["experiences"], "learned": counts["learned"],
                             "wall_s": _previous_wall(directory.path / SUMMARY)}
-                checkpoint = path if done else None
             else:
                 store = stack.enter_context(RunStore.create(
                     directory.db_path, config=config.to_json(), seed=spec.seed,
@@ -246,8 +285,9 @@ def build(
             from robotctl.vision.cameras import open_camera
 
             image_size = spec.image_size
+            # a replay loops: a run outlasts any recording
             camera = stack.enter_context(
-                open_camera(spec.camera, width=image_size[0], height=image_size[1]))
+                open_camera(spec.camera, width=image_size[0], height=image_size[1], loop=True))
         if classifier is None:
             classifier = ColourClassifier.fit(sim.calibration_samples())
         task = make_task(config, image_size)
@@ -279,6 +319,30 @@ def build(
                                 seed=spec.seed, hooks=hooks)
         return Run(config, env, learner, thread, controller, directory, store, results,
                    previous, stack.pop_all())
+
+
+def latest_checkpoint(directory: Path) -> tuple[Path | None, int]:
+    """The newest readable checkpoint in ``directory`` and the episodes it has learned.
+
+    A corrupt or truncated ``checkpoint.npz`` is reported (a warning) and the previous one used;
+    ``(None, 0)`` when there is none yet. CheckpointError when both are unreadable.
+    """
+    errors = []
+    for name in (CHECKPOINT, PREVIOUS_CHECKPOINT):
+        path = Path(directory) / name
+        if not path.exists():
+            continue
+        try:
+            episodes = int(read_extra(path).get("episodes", 0))
+            load_checkpoint(path)
+        except CheckpointError as e:
+            log.warning("%s; trying the previous checkpoint", e)
+            errors.append(str(e))
+            continue
+        return path, episodes
+    if errors:
+        raise CheckpointError(f"no usable checkpoint in {directory}: {'; '.join(errors)}")
+    return None, 0
 
 
 def _recorder(store: RunStore, env: RobotEnv) -> Callable[[StepRecord], None]:

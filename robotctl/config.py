@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from robotctl.checks import require
+from robotctl.checks import finite, require
 from robotctl.env import LoopConfig
 from robotctl.errors import ConfigError
 from robotctl.explore import ExploreConfig
@@ -87,6 +87,50 @@ class RunSpec:
 
 
 @dataclass(frozen=True)
+class DaemonConfig:
+    """The on-board daemon, ``robotctl run`` (TOML table ``[daemon]``).
+
+    Attributes:
+        run_dir: the run directory; relative to ``$STATE_DIRECTORY`` when systemd sets it, else
+            to the working folder. An existing run there is resumed.
+        socket: the control socket; relative to ``$RUNTIME_DIRECTORY`` when set, else to
+            ``run_dir``.
+        socket_mode: permission bits of the socket, no access for others (e.g. 0o660).
+        reset_timeout_s: how long a real robot's reset waits for ``reset-done``, s; 0 waits
+            for ever.
+        reconnect_min_s: first wait after the robot link is lost, s (> 0); doubles each try ...
+        reconnect_max_s: ... up to this, s.
+        checkpoint_every: episodes between checkpoints, >= 1.
+    """
+
+    run_dir: str = "run"
+    socket: str = "robotctl.sock"
+    socket_mode: int = 0o660
+    reset_timeout_s: float = 0.0
+    reconnect_min_s: float = 0.5
+    reconnect_max_s: float = 30.0
+    checkpoint_every: int = 1
+
+    def __post_init__(self) -> None:
+        require("run_dir", self.run_dir, bool(self.run_dir), "a folder name")
+        require("socket", self.socket, bool(self.socket), "a file name")
+        require("socket_mode", oct(self.socket_mode),
+                0 <= self.socket_mode <= 0o777 and not self.socket_mode & 0o007
+                and self.socket_mode & 0o600 == 0o600,
+                "permission bits with read and write for the owner and none for others, "
+                "e.g. 0o660")
+        require("reset_timeout_s", self.reset_timeout_s,
+                finite(self.reset_timeout_s) and self.reset_timeout_s >= 0, "a duration >= 0 s")
+        require("reconnect_min_s", self.reconnect_min_s,
+                finite(self.reconnect_min_s) and self.reconnect_min_s > 0, "a duration > 0 s")
+        require("reconnect_max_s", self.reconnect_max_s,
+                finite(self.reconnect_max_s) and self.reconnect_max_s >= self.reconnect_min_s,
+                "a duration >= reconnect_min_s")
+        require("checkpoint_every", self.checkpoint_every, self.checkpoint_every >= 1,
+                "an integer >= 1")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """Everything a run can be configured with; one field per TOML table."""
 
@@ -96,6 +140,7 @@ class RunConfig:
     wirefit: WireFitConfig = field(default_factory=WireFitConfig)
     raster: RasterConfig = field(default_factory=RasterConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
+    daemon: DaemonConfig = field(default_factory=DaemonConfig)
 
     def to_json(self) -> dict:
         """The config as plain JSON data (what the run store and summary.json keep)."""

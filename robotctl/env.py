@@ -228,7 +228,7 @@ class RobotEnv:
         try:
             self.driver.stop()
         except DriverError as e:
-            log.error("%s: could not stop the motors: %s", self.driver.url, e)
+            log.error("could not stop the motors: %s", e)  # e names the link
             raise
         if self.config.settle_time_s > 0:
             self.clock.sleep(self.config.settle_time_s)

@@ -10,6 +10,7 @@ may use it without depending on the controller.
     ├── CalibrationError(ValueError)     unusable colour samples or classifier file
     ├── CheckpointError                  missing or corrupt learner checkpoint
     ├── StoreError                       run.db unreadable, of another schema, or failing to write
+    ├── ControlError                     the daemon's control socket cannot be served or reached
     └── DriverError                      anything on a robot link
         ├── DriverNotFound(LookupError)  bus, service, node or device missing
         ├── DriverTimeout(TimeoutError)  no (valid) reply in time
@@ -28,6 +29,10 @@ class ConfigError(RobotctlError, ValueError):
 
 class CalibrationError(RobotctlError, ValueError):
     """Colour samples or a saved classifier cannot be used."""
+
+
+class ControlError(RobotctlError):
+    """The daemon's control socket cannot be served or reached; the message names the path."""
 
 
 class CheckpointError(RobotctlError):

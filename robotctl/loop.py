@@ -116,15 +116,16 @@ class Controller:
         self.seed = seed
         self.hooks = list(hooks)
         self.steps = 0
+        self._tally: _Tally | None = None
 
     def episode(self, index: int) -> EpisodeResult:
         """Run episode ``index`` to its end (terminal or the task's step limit)."""
         rng = seeding.generator(self.seed, "explore", index)
         state, info = self.env.reset(options={"episode": index})
-        start = info["start"]
-        distances: list[float] = []
-        total, p_sum, steps = 0.0, 0.0, 0
-        outcome = info["outcome"] if info["terminal"] else "timeout"
+        tally = self._tally = _Tally(index, info["start"])
+        tally.final = info.get("distance", math.nan)
+        if info["terminal"]:
+            tally.outcome = info["outcome"]
         done = info["terminal"]
         while not done:
             t0 = time.perf_counter()
@@ -135,30 +136,23 @@ class Controller:
             experience = Experience(state, np.asarray(action, float), reward, nxt, terminated)
             learned = self.learner.offer(experience)
             timings = {"policy": policy_s, **info["timings"], "offer": time.perf_counter() - t1}
-            record = StepRecord(index, steps, experience, learned, p, timings,
+            tally.add(reward, p, info.get("distance", math.nan))
+            self.steps += 1
+            record = StepRecord(index, tally.steps - 1, experience, learned, p, timings,
                                 info["sensed_at"], info)
             for hook in self.hooks:
                 hook(record)
-            steps += 1
-            total += reward
-            p_sum += p
-            distances.append(info.get("distance", math.nan))
             if terminated:
-                outcome = info["outcome"]
+                tally.outcome = info["outcome"]
             done = terminated or truncated
             state = nxt
-        self.steps += steps
-        final = distances[-1] if distances else info.get("distance", math.nan)
-        return EpisodeResult(
-            index=index,
-            steps=steps,
-            final_distance=float(final),
-            mean_distance=float(np.mean(distances)) if distances else float(final),
-            return_=float(total),
-            outcome=outcome,
-            explore_p=p_sum / steps if steps else 0.0,
-            start=start,
-        )
+        self._tally = None
+        return tally.result(tally.outcome)
+
+    def in_progress(self, outcome: str) -> EpisodeResult | None:
+        """The episode being run, as far as it got, ended with ``outcome`` (e.g. "interrupted"
+        when a signal or a lost link cut it short); None between episodes."""
+        return self._tally.result(outcome) if self._tally is not None else None
 
     def run(
         self,
@@ -178,5 +172,36 @@ class Controller:
             try:
                 self.env.driver.stop()
             except DriverError as e:
-                log.error("%s: could not stop the motors: %s", self.env.driver.url, e)
+                log.error("could not stop the motors: %s", e)  # e names the link
         return results
+
+
+class _Tally:
+    """The running figures of one episode."""
+
+    def __init__(self, index: int, start: str) -> None:
+        self.index, self.start = index, start
+        self.steps, self.total, self.p_sum = 0, 0.0, 0.0
+        self.distances: list[float] = []
+        self.final = math.nan
+        self.outcome = "timeout"
+
+    def add(self, reward: float, p: float, distance: float) -> None:
+        self.steps += 1
+        self.total += reward
+        self.p_sum += p
+        self.distances.append(distance)
+        self.final = distance
+
+    def result(self, outcome: str) -> EpisodeResult:
+        final = float(self.final)
+        return EpisodeResult(
+            index=self.index,
+            steps=self.steps,
+            final_distance=final,
+            mean_distance=float(np.mean(self.distances)) if self.distances else final,
+            return_=float(self.total),
+            outcome=outcome,
+            explore_p=self.p_sum / self.steps if self.steps else 0.0,
+            start=self.start,
+        )

@@ -68,7 +68,7 @@ _TIMEOUT_S = 60.0  # longest flush/truncate/close wait for the writer thread, s
 _BUSY_MS = 10_000  # how long a connection waits for another one's write lock, ms
 _RUN_FILES = (
     "run.db", "run.db-wal", "run.db-shm", "run.db-journal",
-    "summary.json", "checkpoint.npz", "timing.json",
+    "summary.json", "checkpoint.npz", "checkpoint.prev.npz", "timing.json",
 )  # fmt: skip
 _RUN_MARKERS = ("run.db", "summary.json", "checkpoint.npz")
 
@@ -282,7 +282,8 @@ class RunStore:
     """SQLite (WAL) store of one run: the run row, its episodes, every experience.
 
     Writes (``add_experience``, ``add_episode``) are queued and committed by a writer thread
-    with its own connection, one transaction every 0.5 s at most; ``flush`` waits for them. Reads go through a second connection and see committed rows only. Build with
+    with its own connection, one transaction every 0.5 s at most; ``flush`` waits for them.
+    Reads go through a second connection and see committed rows only. Build with
     :meth:`create` or :meth:`open`; close with :meth:`close` (queued rows are lost otherwise).
     """
 
