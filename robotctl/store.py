@@ -250,6 +250,9 @@ def _connect(path: Path, *, readonly: bool = False) -> sqlite3.Connection:
     if not readonly:
         conn.execute("PRAGMA journal_mode=WAL")
     conn.execute("PRAGMA synchronous=NORMAL")
+    # The store only appends and reads back whole tables: a small page cache does, and keeps a
+    # daemon's resident memory flat over hours (SQLite's default is 2 MiB per connection).
+    conn.execute("PRAGMA cache_size=-256")
     return conn
 
 

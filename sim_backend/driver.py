@@ -4,11 +4,12 @@ A :class:`SimDriver` is a :class:`~drivers.base.Driver` and also the
 :class:`~drivers.base.Simulation` its ``simulation`` property returns: the world's clock, the
 upward camera, placing the robot, and ground-truth colour samples for calibration. It logs every
 wheel command, sensor read, capture and placement with its simulated time (:attr:`SimDriver.events`)
-so tests can check what happened in which order.
+so tests can check what happened in which order (the newest :data:`EVENT_LOG_LENGTH`).
 """
 
 from __future__ import annotations
 
+import collections
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -23,6 +24,7 @@ from sim_backend.scenarios import SCENARIOS, Scenario
 from sim_backend.world import World
 
 EVENT_KINDS = ("wheels", "read", "capture", "place")
+EVENT_LOG_LENGTH = 10_000  # events kept (the newest): a simulator can run for days
 
 
 @dataclass(frozen=True)
@@ -85,7 +87,7 @@ class SimDriver(Driver):
         self.scenario = scenario
         self.world = World(scenario.robot, width_m=scenario.width_m, height_m=scenario.height_m)
         self.world.place(scenario.start)
-        self.events: list[SimEvent] = []
+        self.events: collections.deque[SimEvent] = collections.deque(maxlen=EVENT_LOG_LENGTH)
         renderer = CeilingRenderer(
             scenario.camera, scenario.patches, lighting=Lighting(noise_std=noise_std), seed=seed
         )
