@@ -4,7 +4,11 @@ The robot is a dynamic circle pulled by a velocity motor: a kinematic control bo
 velocity the wheel speeds give, and a pivot and a gear joint with bounded force and torque (the
 motors' strength) make the robot follow it (pymunk's top-down-friction recipe). In free space the
 robot drives exactly like its kinematics; against a wall the bounded motor loses and the robot
-stops. Time advances only through :meth:`World.advance`.
+stops.
+
+Time advances only in whole physics steps (:meth:`World.step`, :meth:`World.advance`) and is counted
+as an integer (:attr:`World.ticks`): ``time_s`` is ``ticks * physics_dt_s``, never a running float
+sum, so a long run does not drift and equal step counts give equal times.
 """
 
 from __future__ import annotations
@@ -36,8 +40,10 @@ class World:
     ) -> None:
         self.robot = robot
         self.width_m, self.height_m = width_m, height_m
+        if not (math.isfinite(physics_dt_s) and physics_dt_s > 0):
+            raise ValueError(f"physics_dt_s must be a positive time step, s, got {physics_dt_s}")
         self.physics_dt_s = physics_dt_s
-        self.time_s = 0.0
+        self.ticks = 0  # physics steps integrated since the world was made
         self.wheels = (0.0, 0.0)
         self.space = pymunk.Space()
         self.space.collision_slop = 0.0005  # m; pymunk's default (0.1) suits pixels, not metres
@@ -61,6 +67,11 @@ class World:
         self.place((width_m / 2, height_m / 2, 0.0))
 
     @property
+    def time_s(self) -> float:
+        """Simulated time, s: ``ticks * physics_dt_s``."""
+        return self.ticks * self.physics_dt_s
+
+    @property
     def pose(self) -> Pose:
         x, y = self.body.position
         return (float(x), float(y), float(self.body.angle))
@@ -79,13 +90,23 @@ class World:
         self.control.velocity, self.control.angular_velocity = (0.0, 0.0), 0.0
         self.space.reindex_shapes_for_body(self.body)
 
-    def advance(self, seconds: float) -> None:
-        """Integrate the world for ``seconds`` (whole physics steps) at the current wheels."""
+    def advance(self, seconds: float) -> int:
+        """Integrate for the whole number of physics steps nearest ``seconds``; returns it.
+
+        For time that must add up over many calls, use :class:`sim_backend.clock.SimClock`.
+        """
         steps = max(0, round(seconds / self.physics_dt_s))
+        self.step(steps)
+        return steps
+
+    def step(self, steps: int) -> None:
+        """Integrate ``steps`` physics steps at the current wheels."""
+        if steps < 0:
+            raise ValueError(f"steps must be >= 0, got {steps}")
         v, w = self.robot.twist(*self.wheels)
         for _ in range(steps):
             a = self.body.angle
             self.control.velocity = (v * math.cos(a), v * math.sin(a))
             self.control.angular_velocity = w
             self.space.step(self.physics_dt_s)
-        self.time_s += steps * self.physics_dt_s
+            self.ticks += 1

@@ -7,6 +7,7 @@ reader goes away: the robot must be stopped (``D,0,0`` the last command) on ever
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import select
@@ -100,6 +101,57 @@ def test_drive_turns_a_lost_link_into_a_one_line_error(
     err = capsys.readouterr().err
     assert "robotctl drive: error: " in err and "link lost during 'D,2,2'" in err
     assert "Traceback" not in err
+
+
+def test_drive_on_the_simulator_ends_after_the_simulated_time(tmp_path: Path) -> None:
+    # in a child process: a clock that stops advancing would spin forever, and must fail instead
+    script = tmp_path / "drive_sim.py"
+    script.write_text(
+        "import json\n"
+        "import robotctl.commands.drive as drive\n"
+        "from robotctl.cli import main\n"
+        "opened = []\n"
+        "real_open = drive.open_driver\n"
+        "def spy(url, **kw):\n"
+        "    opened.append(real_open(url, **kw))\n"
+        "    return opened[-1]\n"
+        "drive.open_driver = spy\n"
+        "code = main(['drive', '--driver', 'sim://centre', '--left', '0.3', '--right', '0.3',\n"
+        "             '--seconds', '2'])\n"
+        "d = opened[0]\n"
+        "print(json.dumps({'code': code, 'now': d.clock.now(), 'time_s': d.world.time_s,\n"
+        "                  'dt': d.world.physics_dt_s, 'commands': d.commands}))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    try:
+        done = subprocess.run([sys.executable, str(script)], cwd=REPO, env=env, text=True,
+                              capture_output=True, timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail("robotctl drive on sim://centre did not return within 120 s")
+    assert done.returncode == 0, done.stderr
+    out, result = done.stdout.splitlines()
+    assert out == "drove left +0.30 right +0.30 for 2 s; stopped"
+    r = json.loads(result)
+    assert r["code"] == 0
+    assert r["now"] == pytest.approx(2.0, abs=r["dt"])
+    assert r["time_s"] == pytest.approx(2.0, abs=r["dt"])
+    held = [t for t, left, right in r["commands"] if (left, right) == (0.3, 0.3)]
+    stops = [t for t, left, right in r["commands"] if (left, right) == (0.0, 0.0)]
+    assert held[0] == 0.0 and len(held) == 10  # re-sent every 0.2 s
+    assert held == sorted(held) and held[-1] < 2.0
+    assert len(held) + len(stops) == len(r["commands"]) and stops
+    assert min(stops) == pytest.approx(2.0, abs=r["dt"])
+
+
+def test_sensors_on_the_simulator_reads_at_the_rate_without_drift(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # 1/30 s is no whole number of 10 ms physics steps: each read lands on the first step at
+    # or after its due time k / 30, none skipped, none early, however many
+    assert main(["sensors", "--driver", "sim://centre", "--seconds", "3", "--rate", "30",
+                 "--json"]) == 0
+    times = [json.loads(line)["time_s"] for line in capsys.readouterr().out.splitlines()]
+    assert times == pytest.approx([math.ceil(k / 30 / 0.01 - 1e-9) * 0.01 for k in range(90)])
 
 
 # -- sensors, in process --------------------------------------------------------------------------

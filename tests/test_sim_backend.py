@@ -10,6 +10,7 @@ import pytest
 
 from drivers import DriverError, open_driver
 from robotctl.errors import ConfigError
+from sim_backend.clock import SimClock
 from sim_backend.robots import THYMIO2
 from sim_backend.world import World
 
@@ -88,7 +89,7 @@ def test_sim_urls_are_checked(url, match):
 @pytest.mark.parametrize("heading", [k * math.pi / 4 for k in range(8)])
 def test_place_for_view_puts_the_patch_where_asked(heading):
     with open_driver("sim://centre") as d:
-        d.place_for_view("red", (0.3, 0.65), heading)
+        d.place(d.pose_for_view("red", (0.3, 0.65), heading))
         cam = d.scenario.camera
         u, v = d.camera.renderer.true_centres(d.pose)["red"]
         assert ((u + 0.5) / cam.width, (v + 0.5) / cam.height) == pytest.approx((0.3, 0.65))
@@ -102,6 +103,76 @@ def test_same_seed_same_frames_other_seed_other_noise():
             frames.append(d.camera.capture().data.copy())
     assert np.array_equal(frames[0], frames[1])
     assert not np.array_equal(frames[0], frames[2])
+
+
+def test_time_is_counted_in_whole_physics_steps():
+    w = world()
+    for _ in range(1000):
+        w.advance(0.01)
+    assert w.ticks == 1000
+    assert w.time_s == 1000 * w.physics_dt_s  # a product, not a float sum that drifts
+    assert w.advance(0.004) == 0 and w.ticks == 1000  # World.advance rounds; the clock carries
+
+
+def test_many_short_sleeps_add_up():
+    w = world()
+    clock = SimClock(w)
+    for _ in range(1000):
+        clock.sleep(0.001)  # a tenth of a physics step each
+    assert clock.now() == pytest.approx(1.0, abs=1e-9)
+    assert w.time_s == pytest.approx(1.0, abs=1e-9)
+    for _ in range(300):
+        clock.sleep(1 / 30)  # a third of a step over whole steps
+    assert clock.now() == pytest.approx(11.0, abs=1e-9)
+    assert 0 <= w.time_s - clock.now() < w.physics_dt_s  # the world never lags the clock
+
+
+@pytest.mark.parametrize("before_s", [0.0, 0.005, 0.013])
+def test_a_deadline_loop_on_the_sim_clock_always_ends(before_s):
+    w = world()
+    clock = SimClock(w)
+    clock.sleep(before_s)  # leaves part of a step already simulated
+    end = clock.now() + 2.0
+    sleeps = 0
+    while (remaining := end - clock.now()) > 0:
+        clock.sleep(min(0.2, remaining))
+        sleeps += 1
+        assert sleeps <= 11, f"no progress: {remaining!r} s left at {clock.now()!r}"
+    assert clock.now() == pytest.approx(end, abs=1e-9)
+    assert 0 <= w.time_s - clock.now() < w.physics_dt_s
+
+
+def test_sim_clock_ignores_non_positive_sleeps_and_refuses_forever():
+    w = world()
+    clock = SimClock(w)
+    for s in (0.0, -1.0, float("nan")):
+        clock.sleep(s)
+    assert clock.now() == 0.0 and w.ticks == 0
+    with pytest.raises(ValueError, match="finite"):
+        clock.sleep(float("inf"))
+
+
+def test_realtime_deadline_starts_at_the_first_sleep_not_at_creation():
+    # whatever happens between making the clock and using it (building the renderer, setting
+    # up a run) must not be taken out of the first sleeps: on the old clock these three sleeps
+    # took about 0.1 s, the pause having used up the deadline of the first two
+    clock = SimClock(world(), realtime=True)
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    for _ in range(3):
+        clock.sleep(0.1)
+    assert time.monotonic() - t0 >= 0.3 - 0.002  # time.sleep never returns early
+    assert clock.now() == pytest.approx(0.3)
+
+
+def test_realtime_clock_waits_wall_time_after_a_pause_since_opening():
+    with open_driver("sim://centre", realtime=True) as d:
+        time.sleep(0.2)  # the caller's own setup after opening the link
+        t0 = time.monotonic()
+        for _ in range(3):
+            d.clock.sleep(0.1)
+        assert time.monotonic() - t0 >= 0.3 - 0.002
+        assert d.clock.now() == pytest.approx(0.3)
 
 
 def test_realtime_clock_waits_wall_time():

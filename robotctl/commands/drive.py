@@ -31,13 +31,16 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(str(e)) from None
     if not math.isfinite(args.seconds) or args.seconds <= 0:
         raise ConfigError(f"--seconds must be a positive number of seconds, got {args.seconds}")
+    # resends planned up front, each slept to its own deadline: the loop ends after a fixed count
+    # whatever the clock's resolution, and late wake-ups on a real clock do not add up
+    resends = max(1, math.ceil(args.seconds / RESEND_S - 1e-9))
     with open_driver(args.driver) as driver:  # close() stops the motors on every way out
         clock = clock_for(driver)
         driver.set_wheels(left, right)
-        end = clock.now() + args.seconds
-        while (remaining := end - clock.now()) > 0:
-            clock.sleep(min(RESEND_S, remaining))
-            if end - clock.now() > 0:
+        start = clock.now()
+        for k in range(1, resends + 1):
+            clock.sleep(start + min(k * RESEND_S, args.seconds) - clock.now())
+            if k < resends:
                 driver.set_wheels(left, right)
         driver.stop()
     print(f"drove left {left:+.2f} right {right:+.2f} for {args.seconds:g} s; stopped")

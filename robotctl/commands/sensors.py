@@ -48,20 +48,21 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--rate must be in (0, 1000] reads per second, got {args.rate}")
     if args.seconds is not None and (not math.isfinite(args.seconds) or args.seconds <= 0):
         raise ConfigError(f"--seconds must be a positive number of seconds, got {args.seconds}")
-    period = 1.0 / args.rate
     with open_driver(args.driver) as driver:  # close() stops the motors on every way out
         clock = clock_for(driver)
-        start, slot = clock.now(), 0  # read number `slot` is due at start + slot * period
+        # read number `slot` is due at start + slot / rate: one division per slot, not a running
+        # sum or `slot * period`, so the due times and the last slot do not drift with rounding
+        start, slot = clock.now(), 0
         try:
-            while args.seconds is None or slot * period < args.seconds:
-                wait = start + slot * period - clock.now()
+            while args.seconds is None or slot / args.rate < args.seconds:
+                wait = start + slot / args.rate - clock.now()
                 if wait > 0:
                     clock.sleep(wait)
                 s = driver.read()
                 line = json.dumps(dataclasses.asdict(s)) if args.json else format_sensors(s)
                 print(line, flush=True)
                 # reads slower than the rate: skip the slots already past instead of bursting
-                slot = max(slot + 1, math.ceil((clock.now() - start) / period))
+                slot = max(slot + 1, math.ceil((clock.now() - start) * args.rate))
         except BrokenPipeError:
             # the reader went away (`| head`): end quietly; keep Python from complaining at exit
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
