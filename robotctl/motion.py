@@ -4,10 +4,16 @@ A task's :meth:`~robotctl.tasks.base.Task.act` gets a :class:`Motion` and uses i
 timed wheels (:meth:`Motion.drive`) or a move completed by odometry (:meth:`Motion.drive_until`).
 It never stops or senses for the step itself: :class:`robotctl.env.RobotEnv` stops the motors,
 waits the settle time and only then senses, in one place, whatever the task did.
+
+:attr:`Motion.command_times` keeps when each move's wheel command went out (``time.monotonic()``
+after the driver's ``set_wheels`` returned), so a profiler can tell how old the sensing was that
+the command was chosen from (``robotctl profile``).
 """
 
 from __future__ import annotations
 
+import time
+from collections import deque
 from collections.abc import Callable
 
 from drivers.base import Driver, Sensors
@@ -16,14 +22,32 @@ from robotctl.errors import DriverTimeout
 
 
 class Motion:
-    """Wheel commands held on ``clock``'s time for the robot behind ``driver``."""
+    """Wheel commands held on ``clock``'s time for the robot behind ``driver``.
+
+    Attributes:
+        command_times: ``time.monotonic()`` of the last ``KEPT_COMMANDS`` (64) moves' wheel
+            commands, s, oldest first: each taken when ``set_wheels`` returned (the command
+            sent; acknowledged too on links that acknowledge).
+    """
+
+    KEPT_COMMANDS = 64
 
     def __init__(self, driver: Driver, clock: Clock) -> None:
         self.driver, self.clock = driver, clock
+        self.command_times: deque[float] = deque(maxlen=self.KEPT_COMMANDS)
+
+    @property
+    def commanded_at(self) -> float | None:
+        """``time.monotonic()`` of the latest move's wheel command, s (None before the first)."""
+        return self.command_times[-1] if self.command_times else None
+
+    def _command(self, left: float, right: float) -> None:
+        self.driver.set_wheels(left, right)
+        self.command_times.append(time.monotonic())
 
     def drive(self, left: float, right: float, seconds: float) -> None:
         """Hold normalised wheel speeds (each in [-1, 1]) for ``seconds`` (> 0)."""
-        self.driver.set_wheels(left, right)
+        self._command(left, right)
         self.clock.sleep(seconds)
 
     def drive_until(
@@ -41,7 +65,7 @@ class Motion:
         the env stops them) when ``timeout_s`` passes first, e.g. a robot pushing a wall.
         """
         start = self.clock.now()
-        self.driver.set_wheels(left, right)
+        self._command(left, right)
         self.clock.sleep(poll_s)
         reading = self.driver.read()
         while not done(reading):
