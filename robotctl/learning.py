@@ -142,29 +142,25 @@ class LearnerThread:
             self._pending = experience
             self._cond.notify_all()
             if self.lockstep:
-                done = self._cond.wait_for(
-                    lambda: self._error is not None or (self._pending is None and not self._busy),
-                    self.timeout_s,
-                )
-                self._raise_if_failed()
-                if not done:
-                    raise LearnerError(
-                        f"learner did not finish an update within {self.timeout_s} s"
-                    )
+                self._wait_idle("did not finish an update")
         return True
 
     def save(self, path: Path, *, extra: dict | None = None) -> None:
         """Checkpoint the learner between updates: waits (up to ``timeout_s``) for the update in
         progress, and keeps the next from starting until the file is written."""
         with self._cond:
-            idle = self._cond.wait_for(
-                lambda: self._error is not None or (self._pending is None and not self._busy),
-                self.timeout_s,
-            )
-            self._raise_if_failed()
-            if not idle:
-                raise LearnerError(f"learner still busy after {self.timeout_s} s; not saved")
+            self._wait_idle("was still busy, not saved,")
             self.learner.save(path, extra=extra)
+
+    def _wait_idle(self, what: str) -> None:
+        """With the condition held: wait until no update is pending or running (or it failed)."""
+        idle = self._cond.wait_for(
+            lambda: self._error is not None or (self._pending is None and not self._busy),
+            self.timeout_s,
+        )
+        self._raise_if_failed()
+        if not idle:
+            raise LearnerError(f"learner {what} within {self.timeout_s} s")
 
     def stop(self) -> None:
         """Finish the update in progress (if any), stop the thread, and re-raise its failure."""

@@ -3,6 +3,7 @@ directories, for the daemon tests."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -59,6 +60,13 @@ class Daemon:
                 return
             now = time.monotonic()
             self.notes.extend((now, line) for line in data.decode().splitlines())
+
+    def episodes(self) -> list[dict]:
+        """The finished episodes in the run directory's summary.json (none yet: [])."""
+        try:
+            return json.loads((self.run_dir / "summary.json").read_text())["episodes"]
+        except (OSError, ValueError):
+            return []
 
     def stderr(self) -> str:
         return self.log.read_text()

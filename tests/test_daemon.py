@@ -27,13 +27,6 @@ steps_per_episode = 15
 """
 
 
-def episodes(d: Daemon) -> list[dict]:
-    try:
-        return json.loads((d.run_dir / "summary.json").read_text())["episodes"]
-    except (OSError, ValueError):
-        return []
-
-
 def integrity(d: Daemon) -> str:
     with sqlite3.connect(d.run_dir / "run.db") as db:
         return db.execute("PRAGMA integrity_check").fetchone()[0]
@@ -69,7 +62,7 @@ def test_ready_watchdog_status_control_and_sigterm(tmp_path, capsys):
         assert json.loads(capsys.readouterr().out)["ok"] is True
         refused = d.ctl("reset-done")  # the simulator resets itself: nothing to confirm
         assert refused["ok"] is False and "not waiting" in refused["error"]
-        d.wait_for("an episode", lambda: len(episodes(d)) >= 1, 30)
+        d.wait_for("an episode", lambda: len(d.episodes()) >= 1, 30)
 
         took = d.terminate()
         assert d.proc.returncode == 0, d.stderr()
@@ -77,7 +70,7 @@ def test_ready_watchdog_status_control_and_sigterm(tmp_path, capsys):
         err = d.stderr()
         assert "stopped by signal; motors stopped" in err and "Traceback" not in err
         assert any(n == "STOPPING=1" for _, n in d.notes)
-    rows = episodes(d)
+    rows = d.episodes()
     assert rows[-1]["outcome"] == "interrupted"  # the cut episode is kept, not lost
     assert integrity(d) == "ok" and not d.socket.exists()
 
@@ -85,19 +78,19 @@ def test_ready_watchdog_status_control_and_sigterm(tmp_path, capsys):
 def test_kill_9_then_restart_resumes_and_the_episode_counter_continues(tmp_path):
     with Daemon(tmp_path, FAST) as d:
         d.wait_ready()
-        d.wait_for("two episodes", lambda: len(episodes(d)) >= 2, 60)
+        d.wait_for("two episodes", lambda: len(d.episodes()) >= 2, 60)
         d.terminate(signal.SIGKILL)
-    kept = len(episodes(d))
+    kept = len(d.episodes())
     assert integrity(d) == "ok"
     with Daemon(tmp_path, FAST) as d2:
         d2.wait_ready()
         d2.wait_for("resume line", lambda: "resumed the run in" in d2.stderr(), 30)
         assert f"after {kept} episodes" in d2.stderr() or (
             f"after {kept + 1} episodes" in d2.stderr())  # killed between checkpoint and summary
-        d2.wait_for("a later episode", lambda: len(episodes(d2)) > kept + 1, 60)
+        d2.wait_for("a later episode", lambda: len(d2.episodes()) > kept + 1, 60)
         d2.terminate()
         assert d2.proc.returncode == 0
-    rows = episodes(d2)
+    rows = d2.episodes()
     assert [e["index"] for e in rows] == list(range(len(rows)))
     assert integrity(d2) == "ok"
 
@@ -105,7 +98,7 @@ def test_kill_9_then_restart_resumes_and_the_episode_counter_continues(tmp_path)
 def test_a_corrupt_checkpoint_is_reported_and_the_previous_one_used(tmp_path):
     with Daemon(tmp_path, FAST) as d:
         d.wait_ready()
-        d.wait_for("three episodes", lambda: len(episodes(d)) >= 3, 60)
+        d.wait_for("three episodes", lambda: len(d.episodes()) >= 3, 60)
         d.terminate()
     ckpt = d.run_dir / "checkpoint.npz"
     ckpt.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 2])

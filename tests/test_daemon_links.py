@@ -4,7 +4,6 @@ is restarted under it."""
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -51,13 +50,6 @@ reconnect_max_s = 1.0
 """
 
 
-def episodes(d: Daemon) -> list[dict]:
-    try:
-        return json.loads((d.run_dir / "summary.json").read_text())["episodes"]
-    except (OSError, ValueError):
-        return []
-
-
 def test_khepera_daemon_asks_for_resets_drives_and_stops_on_sigterm(tmp_path, frames):
     with KheperaEmulator() as emu, Daemon(tmp_path, config(emu.url(timeout_s=0.5), frames)) as d:
         d.wait_ready()
@@ -66,7 +58,7 @@ def test_khepera_daemon_asks_for_resets_drives_and_stops_on_sigterm(tmp_path, fr
         assert prompt.startswith("episode ") and "put the robot on the start mark" in prompt
         answer = d.ctl("reset-done")
         assert answer["ok"], answer
-        d.wait_for("two episodes", lambda: len(episodes(d)) >= 2, 60)
+        d.wait_for("two episodes", lambda: len(d.episodes()) >= 2, 60)
         assert d.terminate() < 2.0
         assert d.proc.returncode == 0, d.stderr()
         speeds = emu.lines("D")
@@ -80,21 +72,21 @@ def test_thymio_daemon_survives_a_medulla_restart_and_stops_on_sigterm(tmp_path,
         cfg = config(stack.url(), frames)
         with Daemon(tmp_path / "d", cfg, env=stack.env) as d:
             d.wait_ready(90)
-            d.wait_for("an episode", lambda: len(episodes(d)) >= 1, 90)
+            d.wait_for("an episode", lambda: len(d.episodes()) >= 1, 90)
             stack.stop_medulla()
             d.wait_for("the lost link", lambda: "robot link lost" in d.stderr()
                        or "cannot open the robot link" in d.stderr(), 30)
             assert d.proc.poll() is None  # the daemon stays up
             assert d.status()["link"] == "down"
             stack.start_medulla()
-            before = len(episodes(d))
+            before = len(d.episodes())
             d.wait_for("reconnected", lambda: d.status()["link"] == "connected", 60)
-            d.wait_for("episodes after the restart", lambda: len(episodes(d)) > before + 1, 90)
+            d.wait_for("episodes after the restart", lambda: len(d.episodes()) > before + 1, 90)
             time.sleep(0.3)
             assert d.terminate() < 2.0
             assert d.proc.returncode == 0, d.stderr()
         targets = (stack.peer.get("motor.left.target")[0],
                    stack.peer.get("motor.right.target")[0])
     assert targets == (0, 0), "SIGTERM must leave the Thymio stopped"
-    rows = episodes(d)
+    rows = d.episodes()
     assert [e["index"] for e in rows] == list(range(len(rows)))  # one run, carried on
