@@ -540,19 +540,19 @@ class RunStore:
         if self._closed:
             return
         self._closed = True
-        try:
+        # The read-only connection goes first: the writer's connection, closing last, folds the
+        # WAL back into run.db and removes run.db-wal and run.db-shm.
+        with self._read_lock:
+            if self._reader is not None:
+                self._reader.close()
+                self._reader = None
+        if self._thread.is_alive():
+            self._queue.put(_STOP)
+            self._wake.set()
+            self._thread.join(_TIMEOUT_S)
             if self._thread.is_alive():
-                self._queue.put(_STOP)
-                self._wake.set()
-                self._thread.join(_TIMEOUT_S)
-                if self._thread.is_alive():
-                    raise StoreError(f"{self.path}: writer did not stop within {_TIMEOUT_S} s")
-            self._raise_if_failed()
-        finally:
-            with self._read_lock:
-                if self._reader is not None:
-                    self._reader.close()
-                    self._reader = None
+                raise StoreError(f"{self.path}: writer did not stop within {_TIMEOUT_S} s")
+        self._raise_if_failed()
 
     def __enter__(self) -> RunStore:
         return self
