@@ -14,6 +14,7 @@ import pytest
 
 from robotctl.cli import main
 from robotctl.errors import ControlError
+from robotctl.store import RunStore
 from tests.daemon_harness import Daemon
 
 FAST = """
@@ -71,7 +72,12 @@ def test_ready_watchdog_status_control_and_sigterm(tmp_path, capsys):
         assert "stopped by signal; motors stopped" in err and "Traceback" not in err
         assert any(n == "STOPPING=1" for _, n in d.notes)
     rows = d.episodes()
-    assert rows[-1]["outcome"] == "interrupted"  # the cut episode is kept, not lost
+    # the episode SIGTERM cut short (if it landed inside one) is kept as "interrupted": every
+    # experience the robot had belongs to a recorded episode
+    assert all(e["outcome"] != "interrupted" for e in rows[:-1])
+    with RunStore.open(d.run_dir / "run.db") as store:
+        assert store.counts()["experiences"] == sum(e["steps"] for e in rows)
+        assert store.counts()["episodes"] == len(rows)
     assert integrity(d) == "ok" and not d.socket.exists()
 
 
