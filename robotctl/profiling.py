@@ -50,6 +50,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from robotctl.checkpoint import strict
 from robotctl.clock import Clock
 from robotctl.env import RobotEnv
 from robotctl.errors import ConfigError
@@ -374,17 +375,6 @@ def report(result: ProfileResult, **extra: Any) -> dict[str, Any]:
 
 def _ratio(a: float | None, b: float | None) -> float | None:
     return round(a / b, 3) if a is not None and b else None
-
-
-def strict(value: Any) -> Any:
-    """``value`` with every non-finite float replaced by None (strict JSON has no NaN)."""
-    if isinstance(value, dict):
-        return {k: strict(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [strict(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def table(data: dict[str, Any]) -> str:

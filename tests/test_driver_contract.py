@@ -17,6 +17,7 @@ Thymio shared by this module stays in the middle of its arena.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Iterator
 
 import pytest
@@ -33,7 +34,7 @@ from tests.khepera_emulator import KheperaEmulator
 BAD_COMMANDS = [(1.5, 0.0), (math.nan, 0.0), (-1.01, 0.0), (0.0, 1.5)]
 
 
-class Link:
+class Link(ABC):
     """A robot link under test: opens drivers and watches the robot they drive."""
 
     name = ""
@@ -49,16 +50,16 @@ class Link:
         self.opened.append(driver)
         return driver
 
-    def _open(self) -> Driver:
-        raise NotImplementedError
+    @abstractmethod
+    def _open(self) -> Driver: ...
 
+    @abstractmethod
     def motors(self) -> tuple[float, float]:
         """The wheel speeds the robot was last told, normalised, as the robot side has them."""
-        raise NotImplementedError
 
+    @abstractmethod
     def sent(self) -> int:
         """How many wheel commands have reached the robot so far."""
-        raise NotImplementedError
 
     def close(self) -> None:
         for driver in self.opened:

@@ -408,7 +408,7 @@ def test_help_shows_an_example(capsys):
     (["--seconds", "-3"], "--seconds: expected a duration > 0 s"),
     (["--seconds", "nan"], "--seconds: expected a duration > 0 s"),
     (["--action-time", "0"], "--action-time"),
-    (["--png", "{missing}/p.png"], "no folder"),
+    (["--png", "{missing}/p.png"], "does not exist"),
     (["--seconds", "0.01"], "timed no whole control step"),
 ])
 def test_bad_input_is_one_line_config_error(tmp_path, capsys, args, needle):

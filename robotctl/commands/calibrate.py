@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import os
 import re
-from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
 
+from robotctl.commands import check_out
 from robotctl.errors import CalibrationError, ConfigError
 from robotctl.vision import ColourClassifier
 from robotctl.vision.calibrate import (
@@ -65,34 +64,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fewest chroma pixels a colour needs for a centroid (default 10)")
     p.add_argument("--out", required=True, type=Path, metavar="PATH",
                    help="classifier file to write (.npz); its folder must exist")
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        if a.resolve() == b.resolve():
-            return True
-        return a.exists() and b.exists() and os.path.samefile(a, b)
-    except OSError:
-        return False
-
-
-def check_out(out: Path, inputs: Iterable[Path], option: str = "--out") -> None:
-    """Refuse an output file that is one of ``inputs``, a folder, or in a folder that is missing.
-
-    A missing folder is refused, not created: it is more often a typo than a wish.
-
-    Raises:
-        ConfigError: the message names ``option``, the file and the folder or input.
-    """
-    folder = out.parent
-    if not folder.is_dir():
-        what = "is not a folder" if folder.exists() else "does not exist (create it first)"
-        raise ConfigError(f"{option} {out}: folder {folder} {what}")
-    if out.is_dir():
-        raise ConfigError(f"{option} {out}: is a folder; give a file name")
-    for path in inputs:
-        if _same_file(out, path):
-            raise ConfigError(f"{option} {out}: is the input {path}; writing would overwrite it")
 
 
 def _parse_size(text: str | None) -> tuple[int, int] | None:

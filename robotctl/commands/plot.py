@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.commands.calibrate import check_out
+from robotctl.commands import check_out
 from robotctl.errors import ConfigError
 from robotctl.learners import load_checkpoint
 from robotctl.plots import learning_curve, value_surface

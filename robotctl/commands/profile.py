@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import logging
 import math
 import tomllib
@@ -25,6 +24,8 @@ from pathlib import Path
 
 from drivers.base import SCHEMES, DriverURL
 from robotctl.build import build, versions
+from robotctl.checkpoint import write_json
+from robotctl.commands import check_out
 from robotctl.config import RunConfig, load_config
 from robotctl.env import LoopConfig
 from robotctl.errors import ConfigError
@@ -80,15 +81,6 @@ class StayResetter:
             log.info("profile: episodes start where the robot stands (no reset prompt)")
 
 
-def _output(flag: str, path: Path | None) -> None:
-    if path is None:
-        return
-    if path.is_dir():
-        raise ConfigError(f"{flag} {path}: is a folder; name a file")
-    if not path.parent.is_dir():
-        raise ConfigError(f"{flag} {path}: no folder {path.parent} to write it in")
-
-
 def _sets_action_time(path: Path | None) -> bool:
     """Whether the config file gives ``[loop] action_time_s`` (load_config checked it)."""
     if path is None:
@@ -104,8 +96,9 @@ def profile_config(args: argparse.Namespace) -> RunConfig:
         raise ConfigError(f"--seconds: expected a duration > 0 s, got {args.seconds:g}")
     if args.blocks < 1:
         raise ConfigError(f"--blocks: expected an integer >= 1, got {args.blocks}")
-    _output("--json", args.json)
-    _output("--png", args.png)
+    check_out(args.json, (), "--json")
+    if args.png is not None:
+        check_out(args.png, (), "--png")
     config = load_config(args.config)
     run = config.run
     try:
@@ -143,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
                 "or --seconds is too short for the action time")
     data = report(result, versions=versions())
     try:
-        args.json.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+        write_json(args.json, data)
     except OSError as e:
         raise ConfigError(f"--json {args.json}: cannot write: {e}") from e
     if args.png is not None:
