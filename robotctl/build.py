@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import platform
 import time
@@ -100,6 +101,7 @@ class Run:
     directory: RunDirectory | None = None
     store: RunStore | None = None
     results: list[EpisodeResult] = field(default_factory=list)
+    evaluation: list[EpisodeResult] = field(default_factory=list)
     previous: dict[str, float] = field(default_factory=dict)
     _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
     _wall0: float = field(default_factory=time.monotonic)
@@ -112,16 +114,21 @@ class Run:
         self,
         on_episode: Callable[[EpisodeResult], None] | None = None,
         *,
+        on_evaluation: Callable[[EpisodeResult], None] | None = None,
         keep_partial: bool = False,
     ) -> dict:
-        """Run the episodes not yet done; returns the summary (also written to summary.json).
+        """Run the episodes not yet done, then the greedy evaluation (``run.eval_episodes``);
+        returns the summary (also written to summary.json).
 
         After every episode its row and experiences are committed to the store, then the
-        checkpoint and summary.json are written; the motors stop on every way out.
+        checkpoint and summary.json are written; the motors stop on every way out. The
+        evaluation learns nothing and is not stored: it is summary.json's ``evaluation``, run
+        again by a resume that finds it missing (the same checkpoint and seed give the same one).
 
         Args:
             on_episode: called with every finished episode.
-            keep_partial: an episode cut short by a signal or a lost link is recorded as
+            on_evaluation: called with every finished evaluation episode.
+            keep_partial: a training episode cut short by a signal or a lost link is recorded as
                 finished (outcome "interrupted" or "disconnected") and checkpointed, so a resumed
                 run goes on with the next one (the daemon: nothing the robot learned is lost).
                 Without it the unfinished episode is run again on resume (lockstep runs then
@@ -144,15 +151,25 @@ class Run:
             if on_episode is not None:
                 on_episode(e)
 
+        def evaluated(e: EpisodeResult) -> None:
+            self.evaluation.append(e)
+            if on_evaluation is not None:
+                on_evaluation(e)
+
         try:
             with self.thread:
                 try:
                     self.controller.run(
                         self.config.run.episodes, first=len(self.results), on_episode=finished
                     )
+                    self.evaluation.clear()
+                    self.controller.run(spec.eval_episodes, on_episode=evaluated,
+                                        evaluation=True)
                 except (DriverError, KeyboardInterrupt) as e:
                     cut = "disconnected" if isinstance(e, DriverError) else "interrupted"
-                    partial = self.controller.in_progress(cut) if keep_partial else None
+                    training = len(self.results) < spec.episodes
+                    partial = self.controller.in_progress(cut) if keep_partial and training \
+                        else None
                     if partial is not None:
                         self.thread.stop()  # the last update lands before the checkpoint
                         finished(partial)
@@ -201,6 +218,7 @@ class Run:
             "steps": sum(e.steps for e in self.results),
             "config": self.config.to_json(),
             "episodes": [e.to_json() for e in self.results],
+            "evaluation": evaluation_summary(self.evaluation, spec.eval_episodes),
         }
 
     def close(self) -> None:
@@ -317,8 +335,8 @@ def build(
         controller = Controller(env=env, learner=thread,
                                 explorer=make_explorer(explore, learner=spec.learner),
                                 seed=spec.seed, hooks=hooks)
-        return Run(config, env, learner, thread, controller, directory, store, results,
-                   previous, stack.pop_all())
+        return Run(config, env, learner, thread, controller, directory, store, results=results,
+                   previous=previous, _stack=stack.pop_all())
 
 
 def latest_checkpoint(directory: Path) -> tuple[Path | None, int]:
@@ -345,9 +363,27 @@ def latest_checkpoint(directory: Path) -> tuple[Path | None, int]:
     return None, 0
 
 
+def evaluation_summary(results: list[EpisodeResult], planned: int) -> dict | None:
+    """summary.json's ``evaluation``: ``{"episodes", "final_distance", "mean_final_distance",
+    "outcomes"}`` once all ``planned`` evaluation episodes ran, else None; the mean ignores
+    episodes without a distance (null if none has one)."""
+    if planned == 0 or len(results) < planned:
+        return None
+    finals = [e.final_distance for e in results]
+    measured = [d for d in finals if math.isfinite(d)]
+    return {
+        "episodes": len(results),
+        "final_distance": [d if math.isfinite(d) else None for d in finals],
+        "mean_final_distance": sum(measured) / len(measured) if measured else None,
+        "outcomes": [e.outcome for e in results],
+    }
+
+
 def _recorder(store: RunStore, env: RobotEnv) -> Callable[[StepRecord], None]:
-    """A step hook that queues every experience for the store (non-blocking)."""
+    """A step hook that queues every training experience for the store (non-blocking)."""
     def record(r: StepRecord) -> None:
+        if r.evaluation:
+            return
         e = r.experience
         store.add_experience(episode=r.episode, step=r.step, state=e.state, action=e.action,
                              reward=e.reward, next_state=e.next_state, done=e.done,

@@ -47,6 +47,8 @@ class RunSpec:
         task: the task to learn, one of :data:`robotctl.tasks.TASKS`.
         learner: one of :data:`robotctl.learners.LEARNERS` ("random" is the baseline).
         episodes: episodes in the run, >= 1.
+        eval_episodes: greedy evaluation episodes after the last one, >= 0: the learned
+            policy's greedy action, no exploration, no learning, starts of their own.
         seed: seed of every random choice, >= 0.
         clock: "lockstep" (learn every experience, deterministic) or "realtime" (wall-clock
             timing, the learner drops experiences that arrive while it is busy).
@@ -61,6 +63,7 @@ class RunSpec:
     task: str = "centre"
     learner: str = "wirefit"
     episodes: int = 30
+    eval_episodes: int = 16
     seed: int = 0
     clock: str = "lockstep"
     driver: str = ""
@@ -73,6 +76,7 @@ class RunSpec:
         require("learner", self.learner, self.learner in LEARNERS,
                 f"one of {', '.join(LEARNERS)}")
         require("episodes", self.episodes, self.episodes >= 1, "an integer >= 1")
+        require("eval_episodes", self.eval_episodes, self.eval_episodes >= 0, "an integer >= 0")
         require("seed", self.seed, self.seed >= 0, "an integer >= 0")
         require("clock", self.clock, self.clock in CLOCKS, f"one of {', '.join(CLOCKS)}")
         require("image_size", self.image_size,

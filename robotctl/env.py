@@ -169,7 +169,9 @@ class RobotEnv:
 
         Args:
             seed: new seed of the episode starts; episodes are counted from 0 again.
-            options: ``{"episode": k}`` starts episode ``k`` (a resumed run continues there).
+            options: ``{"episode": k}`` starts episode ``k`` (a resumed run continues there);
+                ``"evaluation": True`` draws its start and noise from the evaluation stream
+                instead of the training episodes' (:mod:`robotctl.seeding`).
 
         ``info["terminal"]`` is true when the start is already terminal (e.g. the landmark is out
         of view): step no further.
@@ -179,10 +181,15 @@ class RobotEnv:
         if options and "episode" in options:
             self._next_episode = int(options["episode"])
         self.episode, self._next_episode = self._next_episode, self._next_episode + 1
-        start = self.task.start(seeding.generator(self.seed, "starts", self.episode))
+        if options and options.get("evaluation"):
+            starts = seeding.generator(self.seed, "evaluation", 0, self.episode)
+            noise = seeding.integer(self.seed, "evaluation", 1, self.episode)
+        else:
+            starts = seeding.generator(self.seed, "starts", self.episode)
+            noise = seeding.integer(self.seed, "noise", self.episode)
+        start = self.task.start(starts)
         self.driver.stop()
-        self.resetter.reset(start, episode=self.episode,
-                            seed=seeding.integer(self.seed, "noise", self.episode))
+        self.resetter.reset(start, episode=self.episode, seed=noise)
         self.task.reset()
         self.steps = 0
         obs, timings, sensed_at = self._sense()

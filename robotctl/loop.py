@@ -5,6 +5,10 @@ settle, sense), offer the experience to the learner thread, call the step hooks 
 :class:`StepRecord` (the transition and every stage's timing). ``robotctl sim``, the daemon, the
 profiler and the run store all listen through these hooks.
 
+:meth:`Controller.run` with ``evaluation=True`` runs greedy evaluation episodes: the current
+policy's greedy action, no exploration, nothing offered to the learner, starts from the
+evaluation stream; their step records say ``evaluation=True`` (the run store leaves them out).
+
 Safety: every way out of :meth:`Controller.run` (normal end, exception, Ctrl-C, SIGTERM turned
 into KeyboardInterrupt by the CLI, a lost link) passes through a ``finally`` that stops the
 motors; the env's owner still closes the driver, which stops them again.
@@ -45,6 +49,7 @@ class StepRecord:
         timings: seconds per stage (:data:`STAGES`).
         sensed_at: ``time.monotonic()`` when the next state was sensed.
         info: the env's info for the step (task metrics, outcome).
+        evaluation: a greedy evaluation step (nothing offered, ``learned`` is False).
     """
 
     episode: int
@@ -55,6 +60,7 @@ class StepRecord:
     timings: dict[str, float]
     sensed_at: float
     info: dict
+    evaluation: bool = False
 
 
 StepHook = Callable[[StepRecord], None]
@@ -118,10 +124,11 @@ class Controller:
         self.steps = 0
         self._tally: _Tally | None = None
 
-    def episode(self, index: int) -> EpisodeResult:
-        """Run episode ``index`` to its end (terminal or the task's step limit)."""
+    def episode(self, index: int, *, evaluation: bool = False) -> EpisodeResult:
+        """Run episode ``index`` to its end (terminal or the task's step limit); with
+        ``evaluation``, greedy evaluation episode ``index`` (see the module docstring)."""
         rng = seeding.generator(self.seed, "explore", index)
-        state, info = self.env.reset(options={"episode": index})
+        state, info = self.env.reset(options={"episode": index, "evaluation": evaluation})
         tally = self._tally = _Tally(index, info["start"])
         tally.final = info.get("distance", math.nan)
         if info["terminal"]:
@@ -129,17 +136,20 @@ class Controller:
         done = info["terminal"]
         while not done:
             t0 = time.perf_counter()
-            action, p = self.explorer.choose(self.learner.current(), state, rng)
+            if evaluation:
+                action, p = np.asarray(self.learner.current().greedy(state), float), 0.0
+            else:
+                action, p = self.explorer.choose(self.learner.current(), state, rng)
             policy_s = time.perf_counter() - t0
             nxt, reward, terminated, truncated, info = self.env.step(action)
             t1 = time.perf_counter()
             experience = Experience(state, np.asarray(action, float), reward, nxt, terminated)
-            learned = self.learner.offer(experience)
+            learned = False if evaluation else self.learner.offer(experience)
             timings = {"policy": policy_s, **info["timings"], "offer": time.perf_counter() - t1}
             tally.add(reward, p, info.get("distance", math.nan))
             self.steps += 1
             record = StepRecord(index, tally.steps - 1, experience, learned, p, timings,
-                                info["sensed_at"], info)
+                                info["sensed_at"], info, evaluation)
             for hook in self.hooks:
                 hook(record)
             if terminated:
@@ -160,12 +170,14 @@ class Controller:
         *,
         first: int = 0,
         on_episode: Callable[[EpisodeResult], None] | None = None,
+        evaluation: bool = False,
     ) -> list[EpisodeResult]:
-        """Run episodes ``first`` .. ``episodes - 1``; the motors are stopped on every way out."""
+        """Run episodes ``first`` .. ``episodes - 1`` (greedy evaluation episodes with
+        ``evaluation``); the motors are stopped on every way out."""
         results = []
         try:
             for i in range(first, episodes):
-                results.append(self.episode(i))
+                results.append(self.episode(i, evaluation=evaluation))
                 if on_episode is not None:
                     on_episode(results[-1])
         finally:

@@ -28,7 +28,9 @@ def learning_curve(summaries: Mapping[str, dict], path: Path, *, title: str = ""
     """Final distance per episode (top) and exploration probability (bottom), one line per run.
 
     Each summary holds ``episodes``, dicts with ``index`` and ``final_distance``, and
-    ``explore_p`` if known; a null (None) or NaN value is a gap in its line.
+    ``explore_p`` if known; a null (None) or NaN value is a gap in its line. A summary's greedy
+    ``evaluation`` (if any) is drawn right of its last episode: each evaluation episode's final
+    distance as a dot, their mean as a bar.
     """
     plt = _pyplot()
     fig, (top, bottom) = plt.subplots(
@@ -37,8 +39,18 @@ def learning_curve(summaries: Mapping[str, dict], path: Path, *, title: str = ""
     for label, summary in summaries.items():
         episodes = summary["episodes"]
         x = [e["index"] + 1 for e in episodes]
-        top.plot(x, [_or_nan(e["final_distance"]) for e in episodes], marker="o", ms=3,
-                 label=label)
+        (line,) = top.plot(x, [_or_nan(e["final_distance"]) for e in episodes], marker="o",
+                           ms=3, label=label)
+        evaluation = summary.get("evaluation")
+        if evaluation and evaluation["mean_final_distance"] is not None:
+            at = (x[-1] if x else 0) + 2
+            finals = [_or_nan(d) for d in evaluation["final_distance"]]
+            top.scatter(np.full(len(finals), at), finals, s=10, color=line.get_color(),
+                        alpha=0.5)
+            top.hlines(evaluation["mean_final_distance"], at - 0.8, at + 0.8,
+                       color=line.get_color(), lw=2.5,
+                       label=f"{label}, greedy: mean {evaluation['mean_final_distance']:.4f} "
+                             f"over {evaluation['episodes']}")
         bottom.plot(x, [_or_nan(e.get("explore_p")) for e in episodes], label=label)
     top.set_ylabel("final distance (normalised)")
     top.set_ylim(bottom=0)

@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 
-STREAMS = ("learner", "starts", "noise", "explore")
+STREAMS = ("learner", "starts", "noise", "explore", "evaluation")
 """learner: weights and replay; starts: each episode's start; noise: the simulator's sensor
-noise per episode; explore: each episode's exploration."""
+noise per episode; explore: each episode's exploration; evaluation: the starts and noise of the
+greedy evaluation episodes after training, apart from the training episodes'. New streams go at
+the end: a stream's position is part of its key."""
 
 
 def sequence(seed: int, stream: str, *index: int) -> np.random.SeedSequence:

@@ -31,7 +31,8 @@ import pytest
 from dbus_next import Message, MessageType
 from dbus_next.aio import MessageBus
 
-REQUIRE_ENV = "ROBOTCTL_REQUIRE_COMPONENTS"
+from tests.components import missing
+
 LOCALE = "en_US.UTF-8"
 NODE = "thymio-II"
 SERVICE = "ch.epfl.mobots.Aseba"
@@ -58,12 +59,9 @@ def missing_components(*programs: str, locale: bool = True) -> list[str]:
 
 def require_components(*programs: str, locale: bool = True) -> None:
     """Skip (or fail under ROBOTCTL_REQUIRE_COMPONENTS=1) when a component is missing."""
-    missing = missing_components(*programs, locale=locale)
-    if missing:
-        reason = f"missing {', '.join(missing)}; install with: {INSTALL}"
-        if os.environ.get(REQUIRE_ENV) == "1":
-            pytest.fail(f"{REQUIRE_ENV}=1 and {reason}")
-        pytest.skip(reason)
+    absent = missing_components(*programs, locale=locale)
+    if absent:
+        missing(f"missing {', '.join(absent)}; install with: {INSTALL}")
 
 
 def free_port() -> int:

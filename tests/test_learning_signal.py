@@ -16,7 +16,8 @@ from robotctl.config import RunConfig
 def config(learner: str, seed: int, episodes: int, steps: int = 100) -> RunConfig:
     c = RunConfig()
     return dataclasses.replace(
-        c, run=dataclasses.replace(c.run, learner=learner, seed=seed, episodes=episodes),
+        c, run=dataclasses.replace(c.run, learner=learner, seed=seed, episodes=episodes,
+                                   eval_episodes=0),
         centre=dataclasses.replace(c.centre, steps_per_episode=steps))
 
 

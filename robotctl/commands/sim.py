@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import time
 from pathlib import Path
 
 from robotctl.build import SUMMARY, TIMING, build, stored_config
@@ -21,7 +22,7 @@ HELP = (
     "checkpoint.npz and learning_curve.png to the run directory --out"
 )
 EXAMPLE = "robotctl sim --task centre --learner wirefit --episodes 30 --seed 0 --out runs/demo"
-FLAGS = ("task", "learner", "episodes", "seed", "clock")
+FLAGS = ("task", "learner", "episodes", "eval_episodes", "seed", "clock")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,6 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--learner", choices=LEARNERS, default=None,
                    help="learner (default wirefit; random is the baseline)")
     p.add_argument("--episodes", type=int, default=None, help="episodes to run (default 30)")
+    p.add_argument("--eval-episodes", type=int, default=None,
+                   help="greedy evaluation episodes after training: no exploration, no "
+                   "learning, starts of their own (default 16; 0 skips it)")
     p.add_argument("--seed", type=int, default=None,
                    help="seed of every random choice, >= 0 (default 0)")
     p.add_argument("--clock", choices=CLOCKS, default=None,
@@ -94,13 +98,23 @@ def run(args: argparse.Namespace) -> int:
             if done:
                 progress.update(done, f"resumed after {done} episodes")
 
-            def show(e: EpisodeResult, progress: Progress = progress) -> None:
+            evaluating = Progress(cfg.run.eval_episodes, f"{'greedy':>8}")
+
+            def show(e: EpisodeResult, progress: Progress = progress,
+                     evaluating: Progress = evaluating, last: int = cfg.run.episodes) -> None:
                 final = "  n/a" if e.final_distance != e.final_distance else (
                     f"{e.final_distance:.3f}")
                 progress.update(e.index + 1, f"final {final} {e.outcome:<7} p_rnd "
                                 f"{e.explore_p:.2f}")
+                if e.index + 1 == last:
+                    evaluating.start = time.monotonic()  # the evaluation's clock starts now
 
-            summaries[learner] = r.execute(on_episode=show)
+            def shown(e: EpisodeResult, progress: Progress = evaluating) -> None:
+                final = "  n/a" if e.final_distance != e.final_distance else (
+                    f"{e.final_distance:.3f}")
+                progress.update(e.index + 1, f"final {final} {e.outcome:<7}")
+
+            summaries[learner] = r.execute(on_episode=show, on_evaluation=shown)
     learning_curve({k: v for k, v in summaries.items()}, out / "learning_curve.png",
                    title=f"{config.run.task}, seed {config.run.seed}, {config.run.clock}")
     episodes = config.run.episodes
@@ -108,9 +122,13 @@ def run(args: argparse.Namespace) -> int:
     for learner, (folder, _) in runs.items():
         summary = summaries[learner]
         timing = json.loads((folder / TIMING).read_text())
+        evaluation = summary["evaluation"]
+        greedy = "" if evaluation is None or evaluation["mean_final_distance"] is None else (
+            f"greedy {evaluation['mean_final_distance']:.4f} over {evaluation['episodes']} "
+            "evaluation episodes; ")
         print(
             f"{learner}: mean final distance over episodes {first}-{episodes}: "
-            f"{tail_mean(summary, first, episodes):.4f}; {summary['experiences_learned']}/"
+            f"{tail_mean(summary, first, episodes):.4f}; {greedy}{summary['experiences_learned']}/"
             f"{summary['experiences_offered']} experiences learned; "
             f"{timing['cpu_ms_per_step']:.2f} ms CPU per step; {summary['wall_s']:.1f} s"
         )

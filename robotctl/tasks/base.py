@@ -9,6 +9,7 @@ the robot and senses after every action; a task never does.
 from __future__ import annotations
 
 import dataclasses
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
@@ -91,6 +92,9 @@ class Task(ABC):
     name: str
     state_dim: int
     action_dim: int
+    """Actions are vectors of normalised wheel commands, each component in [-1, 1]."""
+    state_bounds: tuple[float, float] = (-math.inf, math.inf)
+    """Lower and upper bound of every state component (a Gymnasium adapter's space)."""
     steps_per_episode: int
     senses: Senses
 

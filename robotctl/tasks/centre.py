@@ -65,6 +65,7 @@ class CentreTask(Task):
     name = "centre"
     state_dim = 2
     action_dim = 2
+    state_bounds = (0.0, 1.0)
 
     def __init__(
         self, config: CentreConfig, image_size: tuple[int, int], action_time_s: float
