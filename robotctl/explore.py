@@ -11,6 +11,10 @@ Modes:
   what the seed describes. With one wire ``S = 0`` and every action is random.
 * ``"none"``: always greedy.
 
+In "epsilon" mode ``epsilon`` can fade: with ``decay_episodes`` > 0 it falls linearly from
+``epsilon`` in episode 0 to ``epsilon_min`` in episode ``decay_episodes`` and stays there
+(seeds 001/002's schedule 0.90, 0.84, ..., 0.06 is epsilon 0.9, epsilon_min 0.06, 14 episodes).
+
 A random action is Gaussian around the greedy action (``sigma`` per component, clipped to
 [-1, 1]), or uniform over [-1, 1]^d when ``sigma`` is 0. All randomness comes from the caller's
 generator (one uniform per call, plus the random action when there is one; nothing in "none"
@@ -37,7 +41,11 @@ class ExploreConfig:
     mode: str = "epsilon"
     """"epsilon", "adaptive" (wire spread, wire-fitting only) or "none"."""
     epsilon: float = 0.5
-    """Probability of a random action in "epsilon" mode, in [0, 1]."""
+    """Probability of a random action in "epsilon" mode, in [0, 1] (in episode 0 if it decays)."""
+    epsilon_min: float = 0.05
+    """Where a decaying epsilon ends, in [0, epsilon]."""
+    decay_episodes: int = 0
+    """Episodes over which epsilon falls linearly to ``epsilon_min``, >= 0; 0 keeps it fixed."""
     sigma: float = 0.2
     """Standard deviation of a random action around the greedy one, per component in action
     units; 0 draws random actions uniformly over [-1, 1]^d instead."""
@@ -48,6 +56,10 @@ class ExploreConfig:
         checks = [
             ("mode", self.mode in EXPLORE_MODES, f"one of {EXPLORE_MODES}"),
             ("epsilon", 0 <= self.epsilon <= 1, "in [0, 1]"),
+            ("epsilon_min", 0 <= self.epsilon_min <= 1 and (
+                self.decay_episodes == 0 or self.epsilon_min <= self.epsilon),
+             "in [0, epsilon] (it is where a decaying epsilon ends)"),
+            ("decay_episodes", self.decay_episodes >= 0, "an integer >= 0"),
             ("sigma", finite(self.sigma) and self.sigma >= 0, "a number >= 0"),
             ("temperature", finite(self.temperature) and self.temperature > 0, "a number > 0"),
         ]
@@ -70,10 +82,19 @@ class Explorer:
     def __init__(self, config: ExploreConfig) -> None:
         self.config = config
 
+    def epsilon(self, episode: int) -> float:
+        """The "epsilon" mode's probability of a random action in ``episode`` (0-based)."""
+        cfg = self.config
+        if cfg.decay_episodes == 0:
+            return cfg.epsilon
+        fraction = min(1.0, episode / cfg.decay_episodes)
+        return cfg.epsilon + fraction * (cfg.epsilon_min - cfg.epsilon)
+
     def choose(
-        self, policy: Policy, state: np.ndarray, rng: np.random.Generator
+        self, policy: Policy, state: np.ndarray, rng: np.random.Generator, *, episode: int = 0
     ) -> tuple[np.ndarray, float]:
-        """The action to execute in ``state`` and the probability ``p`` that it was random.
+        """The action to execute in ``state`` in ``episode`` and the probability ``p`` that it
+        was random.
 
         Returns:
             ``(action, p)``: ``action`` shape (action_dim,) in [-1, 1]; ``p`` in [0, 1].
@@ -85,7 +106,7 @@ class Explorer:
         if cfg.mode == "none":
             return np.array(policy.greedy(state), dtype=float), 0.0
         if cfg.mode == "epsilon":
-            greedy, p = np.asarray(policy.greedy(state), dtype=float), cfg.epsilon
+            greedy, p = np.asarray(policy.greedy(state), dtype=float), self.epsilon(episode)
         else:
             wires = getattr(policy, "wires", None)
             if wires is None:

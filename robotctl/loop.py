@@ -139,7 +139,8 @@ class Controller:
             if evaluation:
                 action, p = np.asarray(self.learner.current().greedy(state), float), 0.0
             else:
-                action, p = self.explorer.choose(self.learner.current(), state, rng)
+                action, p = self.explorer.choose(self.learner.current(), state, rng,
+                                                 episode=index)
             policy_s = time.perf_counter() - t0
             nxt, reward, terminated, truncated, info = self.env.step(action)
             t1 = time.perf_counter()

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
+from robotctl.build import build
+from robotctl.config import RunConfig
 from robotctl.errors import ConfigError
 from robotctl.explore import ExploreConfig, make_explorer, wire_spread
 from robotctl.learners import make_learner
@@ -125,8 +129,30 @@ def test_none_is_greedy_and_seeded_runs_replay():
         ({"epsilon": 1.5}, "^epsilon: expected"),
         ({"sigma": -0.1}, "^sigma: expected"),
         ({"temperature": 0.0}, "^temperature: expected"),
+        ({"epsilon": 0.2, "epsilon_min": 0.3, "decay_episodes": 5}, "^epsilon_min: expected"),
+        ({"decay_episodes": -1}, "^decay_episodes: expected"),
     ],
 )
 def test_bad_config_values_name_the_field(kwargs, field):
     with pytest.raises(ConfigError, match=field):
         ExploreConfig(**kwargs)
+
+
+def test_a_decaying_epsilon_follows_the_seeds_linear_schedule():
+    explorer = make_explorer(ExploreConfig(epsilon=0.9, epsilon_min=0.06, decay_episodes=14))
+    schedule = [explorer.epsilon(k) for k in range(16)]
+    expected = [0.90, 0.84, 0.78, 0.72, 0.66, 0.60, 0.54, 0.48, 0.42, 0.36, 0.30, 0.24, 0.18,
+                0.12, 0.06, 0.06]
+    np.testing.assert_allclose(schedule, expected, atol=1e-12)
+    assert make_explorer(ExploreConfig(epsilon=0.3)).epsilon(50) == 0.3  # no decay: fixed
+
+
+def test_the_controller_explores_with_each_episodes_epsilon():
+    c = RunConfig()
+    c = dataclasses.replace(
+        c, run=dataclasses.replace(c.run, episodes=4, eval_episodes=0),
+        centre=dataclasses.replace(c.centre, steps_per_episode=3),
+        explore=ExploreConfig(epsilon=0.6, epsilon_min=0.0, decay_episodes=3))
+    with build(c) as run:
+        run.execute()
+        assert [e.explore_p for e in run.results] == pytest.approx([0.6, 0.4, 0.2, 0.0])
