@@ -18,7 +18,9 @@ Spaces: observations ``Box(low, high, (task.state_dim,), float32)`` with the tas
 commands. ``reset(seed=S)`` restarts the episode count of seed ``S``, so every learner given one
 seed meets the same sequence of starts; ``reset()`` goes on to the next episode. The env ends
 episodes itself (``truncated`` at the task's step limit). ``info`` is the env's without its
-clock readings (``timings``, ``sensed_at``, ``time_s``), so that a seed replays exactly.
+clock readings (``timings``, ``sensed_at``, ``time_s``), so that a seed replays exactly, and with
+its ``episode`` index as ``episode_index``: Gymnasium's wrappers and SB3 keep ``episode`` for
+their episode statistics.
 """
 
 from __future__ import annotations
@@ -85,21 +87,24 @@ class RobotctlEnv(gymnasium.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         state, info = self.env.reset(seed=seed, options=options)
-        return state.astype(np.float32), _replayable(info)
+        return state.astype(np.float32), _gym_info(info)
 
     def step(
         self, action: np.ndarray
     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         state, reward, terminated, truncated, info = self.env.step(np.asarray(action, float))
-        return state.astype(np.float32), float(reward), terminated, truncated, _replayable(info)
+        return state.astype(np.float32), float(reward), terminated, truncated, _gym_info(info)
 
     def close(self) -> None:
         """Stop the robot and release the driver and camera."""
         self._run.close()
 
 
-def _replayable(info: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in info.items() if k not in ("timings", "sensed_at", "time_s")}
+def _gym_info(info: dict[str, Any]) -> dict[str, Any]:
+    out = {k: v for k, v in info.items()
+           if k not in ("timings", "sensed_at", "time_s", "episode")}
+    out["episode_index"] = info["episode"]
+    return out
 
 
 for _task in TASKS:

@@ -56,6 +56,8 @@ def test_reset_with_a_seed_replays_the_starts_of_that_seed():
             return [first] + [env.reset()[1]["start"] for _ in range(n - 1)]
 
         a = starts(5, 6)
+        info = env.step(env.action_space.sample())[4]
+        assert info["episode_index"] == 5 and "episode" not in info  # SB3's key left free
         assert starts(5, 6) == a
         assert starts(6, 6) != a
     finally:
