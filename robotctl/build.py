@@ -102,6 +102,7 @@ class Run:
     store: RunStore | None = None
     results: list[EpisodeResult] = field(default_factory=list)
     evaluation: list[EpisodeResult] = field(default_factory=list)
+    evaluated: dict | None = None  # a finished evaluation a resume found in summary.json
     previous: dict[str, float] = field(default_factory=dict)
     _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
     _wall0: float = field(default_factory=time.monotonic)
@@ -123,7 +124,8 @@ class Run:
         After every episode its row and experiences are committed to the store, then the
         checkpoint and summary.json are written; the motors stop on every way out. The
         evaluation learns nothing and is not stored: it is summary.json's ``evaluation``, run
-        again by a resume that finds it missing (the same checkpoint and seed give the same one).
+        again by a resume that finds it missing or unfinished (the same checkpoint and seed give
+        the same one).
 
         Args:
             on_episode: called with every finished episode.
@@ -162,9 +164,10 @@ class Run:
                     self.controller.run(
                         self.config.run.episodes, first=len(self.results), on_episode=finished
                     )
-                    self.evaluation.clear()
-                    self.controller.run(spec.eval_episodes, on_episode=evaluated,
-                                        evaluation=True)
+                    if self.evaluated is None:
+                        self.evaluation.clear()
+                        self.controller.run(spec.eval_episodes, on_episode=evaluated,
+                                            evaluation=True)
                 except (DriverError, KeyboardInterrupt) as e:
                     cut = "disconnected" if isinstance(e, DriverError) else "interrupted"
                     training = len(self.results) < spec.episodes
@@ -218,7 +221,8 @@ class Run:
             "steps": sum(e.steps for e in self.results),
             "config": self.config.to_json(),
             "episodes": [e.to_json() for e in self.results],
-            "evaluation": evaluation_summary(self.evaluation, spec.eval_episodes),
+            "evaluation": self.evaluated or evaluation_summary(self.evaluation,
+                                                               spec.eval_episodes),
         }
 
     def close(self) -> None:
@@ -257,7 +261,7 @@ def build(
     """
     spec = config.run
     with contextlib.ExitStack() as stack:
-        directory = store = None
+        directory = store = evaluated = None
         results: list[EpisodeResult] = []
         previous: dict[str, float] = {}
         checkpoint = None
@@ -279,6 +283,9 @@ def build(
                 counts = store.counts()
                 previous = {"offered": counts["experiences"], "learned": counts["learned"],
                             "wall_s": _previous_wall(directory.path / SUMMARY)}
+                if done == spec.episodes:
+                    evaluated = _previous_evaluation(directory.path / SUMMARY,
+                                                     spec.eval_episodes)
             else:
                 store = stack.enter_context(RunStore.create(
                     directory.db_path, config=config.to_json(), seed=spec.seed,
@@ -336,7 +343,8 @@ def build(
                                 explorer=make_explorer(explore, learner=spec.learner),
                                 seed=spec.seed, hooks=hooks)
         return Run(config, env, learner, thread, controller, directory, store, results=results,
-                   previous=previous, _stack=stack.pop_all())
+                   previous=previous, evaluated=evaluated,
+                   _stack=stack.pop_all())
 
 
 def latest_checkpoint(directory: Path) -> tuple[Path | None, int]:
@@ -389,6 +397,15 @@ def _recorder(store: RunStore, env: RobotEnv) -> Callable[[StepRecord], None]:
                              reward=e.reward, next_state=e.next_state, done=e.done,
                              time_s=r.info["time_s"], learned=r.learned)
     return record
+
+
+def _previous_evaluation(summary: Path, planned: int) -> dict | None:
+    """The finished evaluation in ``summary`` (summary.json), or None."""
+    try:
+        evaluation = json.loads(summary.read_text())["evaluation"]
+        return evaluation if planned and evaluation["episodes"] == planned else None
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _previous_wall(summary: Path) -> float:

@@ -60,7 +60,7 @@ def test_no_evaluation_with_zero_episodes(tmp_path):
     assert s["evaluation"] is None
 
 
-def test_a_resume_of_a_finished_run_without_its_evaluation_runs_it_again(tmp_path):
+def test_a_resume_runs_a_missing_evaluation_and_keeps_a_finished_one(tmp_path):
     first = json.loads(_sim(tmp_path, "--eval-episodes", "2").read_text())
     path = tmp_path / "out" / "summary.json"
     path.write_text(json.dumps({**first, "evaluation": None}))  # as if killed while evaluating
@@ -68,6 +68,11 @@ def test_a_resume_of_a_finished_run_without_its_evaluation_runs_it_again(tmp_pat
     again = json.loads(path.read_text())
     assert again["evaluation"] == first["evaluation"]
     assert again["episodes"] == first["episodes"]
+    # a finished evaluation is kept: a restarted daemon does not drive it again
+    marked = {**again["evaluation"], "mean_final_distance": 123.0}
+    path.write_text(json.dumps({**again, "evaluation": marked}))
+    assert main(["sim", "--out", str(tmp_path / "out"), "--resume"]) == 0
+    assert json.loads(path.read_text())["evaluation"] == marked
 
 
 def test_a_bad_eval_episodes_is_a_one_line_error(tmp_path, capsys):
