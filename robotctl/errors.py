@@ -11,6 +11,7 @@ may use it without depending on the controller.
     ├── CheckpointError                  missing or corrupt learner checkpoint
     ├── StoreError                       run.db unreadable, of another schema, or failing to write
     ├── ControlError                     the daemon's control socket cannot be served or reached
+    ├── DivergedError(ArithmeticError)   a learner's weights became NaN or infinite
     └── DriverError                      anything on a robot link
         ├── DriverNotFound(LookupError)  bus, service, node or device missing
         ├── DriverTimeout(TimeoutError)  no (valid) reply in time
@@ -33,6 +34,10 @@ class CalibrationError(RobotctlError, ValueError):
 
 class ControlError(RobotctlError):
     """The daemon's control socket cannot be served or reached; the message names the path."""
+
+
+class DivergedError(RobotctlError, ArithmeticError):
+    """A learner's weights became NaN or infinite (too large a learning rate, usually)."""
 
 
 class CheckpointError(RobotctlError):

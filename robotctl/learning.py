@@ -175,7 +175,8 @@ class LearnerThread:
 
     def _raise_if_failed(self) -> None:
         if self._error is not None:
-            raise LearnerError(f"learner thread failed: {self._error!r}") from self._error
+            why = str(self._error) if isinstance(self._error, RobotctlError) else repr(self._error)
+            raise LearnerError(f"learner thread failed: {why}") from self._error
 
     def _run(self) -> None:
         if self.nice and sys.platform.startswith("linux"):
@@ -199,7 +200,8 @@ class LearnerThread:
                 self._policy = self.learner.snapshot()
                 timing = UpdateTiming(learned - began, time.perf_counter() - learned)
             except BaseException as e:  # handed to the control thread by offer()/stop()
-                log.exception("learner thread failed")
+                if not isinstance(e, RobotctlError):  # ours carry their message: no traceback
+                    log.exception("learner thread failed")
                 with self._cond:
                     self._error, self._busy = e, False
                     self._cond.notify_all()

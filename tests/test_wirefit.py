@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robotctl.errors import CheckpointError, ConfigError
+from robotctl.errors import CheckpointError, ConfigError, DivergedError
 from robotctl.learners import (
     LEARNERS,
     Experience,
@@ -16,6 +16,7 @@ from robotctl.learners import (
     make_learner,
 )
 from robotctl.learners.wirefit import WireNet, td_target, wire_q, wire_q_grad
+from robotctl.learning import LearnerError, LearnerThread
 
 C, EPS = 0.05, 1e-3
 
@@ -298,3 +299,22 @@ def test_state_bounds_must_fit_the_state():
         make_learner("wirefit", 2, 2, WireFitConfig(state_low=(0.0, 0.0, 0.0)))
     with pytest.raises(ConfigError, match="state_high"):
         make_learner("wirefit", 2, 2, WireFitConfig(state_high=(0.0,)))
+
+
+def test_divergence_is_one_clear_error_through_the_learner_thread(caplog):
+    learner = make_learner("wirefit", state_dim=2, action_dim=2,
+                           config=WireFitConfig(replay=0, batch_size=1), seed=0)
+    huge = Experience(np.array([0.2, 0.3]), np.array([0.5, -0.5]), -1e300,
+                      np.array([0.3, 0.3]), False)
+    with pytest.raises(DivergedError, match=r"wire fitting diverged at update \d+: .*lower "
+                                            "wirefit.lr"):
+        learner.learn(huge)
+        learner.learn(huge)
+    thread = LearnerThread(make_learner("wirefit", state_dim=2, action_dim=2,
+                                        config=WireFitConfig(replay=0, batch_size=1), seed=0),
+                           lockstep=True)
+    failed = pytest.raises(LearnerError, match="^learner thread failed: wire fitting diverged")
+    with failed, thread:  # offer() raises it, and so does stopping the thread
+        for _ in range(3):
+            thread.offer(huge)
+    assert not [r for r in caplog.records if r.exc_info]  # our error: no traceback logged

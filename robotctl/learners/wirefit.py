@@ -35,7 +35,7 @@ import numpy as np
 
 from robotctl.checkpoint import save_npz
 from robotctl.checks import finite, require
-from robotctl.errors import CheckpointError, ConfigError
+from robotctl.errors import CheckpointError, ConfigError, DivergedError
 from robotctl.learners.base import Experience, Learner, check_dims
 from robotctl.learners.replay import REPLAY_MODES, ReplayBuffer
 
@@ -352,9 +352,15 @@ class WireFitLearner(Learner):
             np.concatenate([s2, buf.next_states[idx]]),
             np.concatenate([done, buf.dones[idx]]),
         )
-        for j in range(0, len(idx) + 1, cfg.batch_size):
-            k = slice(j, j + cfg.batch_size)
-            self._update(*(x[k] for x in batch))
+        with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below
+            for j in range(0, len(idx) + 1, cfg.batch_size):
+                k = slice(j, j + cfg.batch_size)
+                self._update(*(x[k] for x in batch))
+        if not np.isfinite(self.net.theta).all():
+            raise DivergedError(
+                f"wire fitting diverged at update {self.updates}: its weights are no longer "
+                f"finite (lr {cfg.lr}, advantage_k {cfg.advantage_k}); lower wirefit.lr or "
+                "raise advantage_k")
         buf.add(s[0], a[0], r[0], s2[0], done[0])
 
     def _update(self, s, a, r, s2, done) -> None:
