@@ -8,6 +8,20 @@ distance) of colour ``names[i]``. Tolerance: the table's answer for a pixel is e
 rule (:meth:`ColourClassifier.classify_exact`) evaluated at the representative of its cell,
 ``4 * (value >> 2) + 1.5`` per channel, so it differs from the rule at the pixel's own value only
 in cells that a decision boundary crosses. :meth:`classify` is table look-ups only.
+
+Centroids and chroma siting. :meth:`ColourClassifier.centroids` reports full-resolution pixel
+coordinates with pixel ``u``'s centre at ``u`` (origin the top-left pixel's centre; what
+``robotctl.tasks.centre`` normalises as ``(u + 0.5) / W``). A chroma pixel ``(i, j)`` is counted
+at ``(2j + 0.5, 2i + 0.5)``, the centre of the 2x2 block it covers. That is right for chroma sited
+the way cameras produce it, each U/V sample the mean (or a centred filter) of its 2x2 block, as
+``sim_backend.camera`` renders too: over all sub-pixel positions of a shape its centroid is
+unbiased, within one chroma pixel at worst (tests/test_centroid_siting.py). OpenCV's
+``cvtColor(..., COLOR_BGR2YUV_I420)`` instead keeps the top-left pixel of each block (measured
+with OpenCV 5.1); its luma stays full resolution and is averaged here, so a chroma pixel then
+answers for a point between the block's top-left pixel and its centre, and centroids of such frames
+lie right and down of the truth by 0 to 0.5 px in each axis: 0.5 px for a colour of the same
+luma as its surround, about 0.25 px for a dark red on light grey, so no constant corrects it.
+Frames made with OpenCV for tests or benches should average the chroma of each block themselves.
 """
 
 from __future__ import annotations
@@ -124,7 +138,9 @@ class ColourClassifier:
         """Centre of gravity (x, y), full-resolution pixels, of each colour; None if too few.
 
         A chroma pixel (i, j) covers full-resolution pixels 2i..2i+1, so it counts at 2j + 0.5,
-        2i + 0.5. A colour with fewer than ``min_pixels`` chroma pixels gets None.
+        2i + 0.5: unbiased for block-mean (camera) chroma, biased by up to +0.5 px for
+        top-left-sited chroma (see the module docstring). A colour with fewer than
+        ``min_pixels`` chroma pixels gets None.
         """
         bits = self.classify(frame)
         flat = bits.reshape(-1)
