@@ -1,12 +1,18 @@
 """Latency of the Thymio link through the real stack, beside the raw D-Bus calls it is built on.
 
 Starts a private stack (dbus-daemon, headless asebaplayground, asebamedulla; tests/aseba_stack.py)
-and prints median and p99 of ``set_wheels()`` and ``read()`` next to the raw ``SetVariable`` /
-``SendEventName`` / ``GetVariable`` calls made from an independent dbus-next connection (the peer),
-then the stop latency of the on-robot dead-man timer after a controller process is SIGKILLed.
+and prints median and p99 of robotctl's ``ThymioDBusDriver.set_wheels()`` and ``read()`` next to
+the raw ``SetVariable`` / ``SendEventName`` / ``GetVariable`` calls made from an independent
+dbus-next connection (the peer: what a user scripting medulla by hand would call), interleaved
+call by call, then the stop latency of the on-robot dead-man timer after a controller process is
+SIGKILLed. Needs Debian's aseba, dbus and an en_US.UTF-8 locale (it says what to install).
 
-Run from the repository root: ``.venv/bin/python -m bench.thymio_link [--writes 500 --reads 100
---trials 5]``. Figures are whole-machine wall times: noisy, for sizing, not for thresholds.
+Examples (from the repository root)::
+
+    .venv/bin/python -m bench.link --quick    # 200 writes, 30 reads, 2 stop trials: ~30 s
+    .venv/bin/python -m bench.link            # the documented run: 500 writes, 100 reads, 5 trials
+
+Figures are whole-machine wall times: noisy, for sizing, not for thresholds.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from bench.machine import describe, load
 from drivers import open_driver
 from drivers.thymio_dbus import SENSORS_VARIABLE, WHEELS_EVENT
 from tests.aseba_stack import INSTALL, NODE, AsebaStack, missing_components
@@ -31,6 +38,7 @@ WATCHDOG_MS = 500
 CHILD_PERIOD_S = 0.1  # shorter than the keep-alive period, so every send is a printed command
 CHILD = """
 import sys, time
+from bench.machine import describe, load
 from drivers import open_driver
 drv = open_driver(sys.argv[1])
 while True:
@@ -88,12 +96,26 @@ def stop_trial(stack: AsebaStack) -> tuple[float, float]:
         child.stdout.close()
 
 
+def aseba_version() -> str:
+    try:
+        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "aseba"],
+                             capture_output=True, text=True, timeout=10)
+        return out.stdout.strip() or "unknown version"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown version"
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--writes", type=int, default=500, help="set_wheels calls (500)")
     parser.add_argument("--reads", type=int, default=100, help="read calls (100)")
     parser.add_argument("--trials", type=int, default=5, help="SIGKILL stop trials (5)")
+    parser.add_argument("--quick", action="store_true", help="200 writes, 30 reads, 2 trials")
     args = parser.parse_args(argv)
+    if args.quick:
+        args.writes, args.reads, args.trials = 200, 30, 2
+    print(describe(f"aseba {aseba_version()}"))
     missing = missing_components()
     if missing:
         print(f"missing {', '.join(missing)}; install with: {INSTALL}", file=sys.stderr)
@@ -116,10 +138,12 @@ def main(argv: list[str] | None = None) -> int:
                     lambda: peer.get(SENSORS_VARIABLE),
                     lambda: peer.get("prox.horizontal", NODE),
                 ], args.reads)
-            print(line("set_wheels()", writes[0]))
+            print(f"({args.writes} writes and {args.reads} reads each, interleaved; "
+                  "robotctl's call first, the peer's indented below it)")
+            print(line("ThymioDBusDriver.set_wheels()", writes[0]))
             print(line("  peer SendEventName", writes[1]))
             print(line("  peer SetVariable motor.left.target", writes[2]))
-            print(line("read()", reads[0]))
+            print(line("ThymioDBusDriver.read()", reads[0]))
             print(line(f"  peer GetVariable {SENSORS_VARIABLE}", reads[1]))
             print(line("  peer GetVariable prox.horizontal", reads[2]))
             trials = [stop_trial(stack) for _ in range(args.trials)]
@@ -130,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"({len(ms)} trials)")
         finally:
             stack.close()
+    print(f"after the run: {load()}")
     return 0
 
 
