@@ -132,7 +132,7 @@ def enki(steps: int, repeats: int) -> dict | str:
         return f"no {ENKI_PYTHON}"
     probe = subprocess.run([ENKI_PYTHON, "-c", "import pyenki"], capture_output=True, text=True)
     if probe.returncode != 0:
-        return "pyenki not importable by /usr/bin/python3 (apt-get install -y python3-enki2)"
+        return f"pyenki not importable by {ENKI_PYTHON} (apt-get install -y python3-enki2)"
     done = subprocess.run(
         [ENKI_PYTHON, "-c", ENKI_SCRIPT, str(steps), str(repeats), str(DT_S),
          str(CYCLE_STEPS), str(MAX_SPEED_CM_S), json.dumps(CHANGES)],

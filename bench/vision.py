@@ -215,11 +215,24 @@ def opencv_centroids(frame: np.ndarray, names: tuple[str, ...], boxes: list) -> 
     return out
 
 
-def timed(fn, frames: list[np.ndarray], out: list[float]) -> None:
+@dataclass
+class Times:
+    """Per-call wall and process CPU times (all threads, so OpenCV's workers count), us."""
+
+    wall: list[float]
+    cpu: list[float]
+
+    def __init__(self) -> None:
+        self.wall, self.cpu = [], []
+
+
+def timed(fn, frames: list[np.ndarray], out: Times) -> None:
     for frame in frames:
-        t0 = time.perf_counter_ns()
+        c0, t0 = time.process_time_ns(), time.perf_counter_ns()
         fn(frame)
-        out.append((time.perf_counter_ns() - t0) / 1e3)
+        t1, c1 = time.perf_counter_ns(), time.process_time_ns()
+        out.wall.append((t1 - t0) / 1e3)
+        out.cpu.append((c1 - c0) / 1e3)
 
 
 def offsets(fn, frames: list[np.ndarray], truths: list[dict], names: tuple[str, ...]
@@ -240,11 +253,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=300, help="frames per size (300)")
     parser.add_argument("--passes", type=int, default=3, help="timed passes over them (3)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--opencv-threads", type=int, default=None,
+                        help="cv2.setNumThreads (default: OpenCV's own choice)")
     parser.add_argument("--quick", action="store_true", help="40 frames, 1 pass")
     args = parser.parse_args(argv)
     if args.quick:
         args.frames, args.passes = 40, 1
-    print(describe(f"numpy {np.__version__}", f"OpenCV {cv2.__version__}"))
+    if args.opencv_threads is not None:
+        cv2.setNumThreads(args.opencv_threads)
+    print(describe(f"numpy {np.__version__}",
+                   f"OpenCV {cv2.__version__} ({cv2.getNumThreads()} threads)"))
     rng = np.random.default_rng(args.seed)
     qvga = Scene(PinholeCamera(*SIZES["QVGA"]), args.seed)
     samples = calibration_samples(qvga, rng)
@@ -256,9 +274,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.frames} frames per size x {args.passes} passes; 8 discs in every frame, the "
           "first k colours searched; gains 0.75/1.0/1.25 with +-15% gradients (calibrated at "
           "0.9..1.1 on camera-sited QVGA); us per frame, centroid error in full-resolution px")
-    head = (f"{'size':<5} {'k':>2} | {'copy':>5} | {'LUT med':>7} {'p90':>5} | {'OpenCV med':>10} "
-            f"{'p90':>5} | {'speed-up':>8} | {'LUT err cam':>11} {'top-left':>8} | "
-            f"{'OpenCV err cam':>14} {'top-left':>8} | {'found':>6}")
+    print("times: wall median, wall p90, CPU median; speed-up = OpenCV / LUT, wall and CPU "
+          "medians; err: mean/max centroid distance, camera and top-left siting")
+    head = (f"{'size':<5} {'k':>2} | {'copy':>4} | {'LUT':>5} {'p90':>5} {'cpu':>5} | "
+            f"{'OpenCV':>6} {'p90':>6} {'cpu':>6} | {'speed-up':>10} | {'LUT err cam':>11} "
+            f"{'top-left':>9} | {'CV err cam':>10} {'top-left':>9} | {'found':>9}")
     bias_lines = []
     print(head)
     print("-" * len(head))
@@ -268,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         frames = {s: [i420(rgb, s) for rgb in rgbs] for s in SITINGS}
         truths = [scene.true_centres(pose) for pose in poses]
         del rgbs
-        copy_us: list[float] = []
+        copy_us = Times()
         for _ in range(args.passes):
             timed(np.ndarray.copy, frames["camera"], copy_us)
         bias = {}
@@ -281,8 +301,7 @@ def main(argv: list[str] | None = None) -> int:
             def theirs(frame, clf=clf, boxes=boxes):
                 return opencv_centroids(frame, clf.names, boxes)
 
-            lut_us: list[float] = []
-            cv_us: list[float] = []
+            lut_us, cv_us = Times(), Times()
             for _ in range(args.passes):
                 timed(ours, frames["camera"], lut_us)
                 timed(theirs, frames["camera"], cv_us)
@@ -296,20 +315,21 @@ def main(argv: list[str] | None = None) -> int:
                 d = d[np.isfinite(d)]
                 return f"{d.mean():.3f}/{d.max():.2f}" if len(d) else "-"
 
-            lm, cm = np.median(lut_us), np.median(cv_us)
-            print(f"{size:<5} {k:>2} | {np.median(copy_us):5.0f} | {lm:7.0f} "
-                  f"{np.percentile(lut_us, 90):5.0f} | {cm:10.0f} {np.percentile(cv_us, 90):5.0f} "
-                  f"| {cm / lm:7.1f}x | {mean_max(dist[('lut', 'camera')]):>11} "
-                  f"{mean_max(dist[('lut', 'top-left')]):>8} | "
-                  f"{mean_max(dist[('cv', 'camera')]):>14} {mean_max(dist[('cv', 'top-left')]):>8} "
+            lm, cm = np.median(lut_us.wall), np.median(cv_us.wall)
+            lc, cc = np.median(lut_us.cpu), np.median(cv_us.cpu)
+            print(f"{size:<5} {k:>2} | {np.median(copy_us.wall):4.0f} | {lm:5.0f} "
+                  f"{np.percentile(lut_us.wall, 90):5.0f} {lc:5.0f} | {cm:6.0f} "
+                  f"{np.percentile(cv_us.wall, 90):6.0f} {cc:6.0f} | "
+                  f"{cm / lm:4.1f}x/{cc / lc:4.1f}x | {mean_max(dist[('lut', 'camera')]):>11} "
+                  f"{mean_max(dist[('lut', 'top-left')]):>9} | "
+                  f"{mean_max(dist[('cv', 'camera')]):>10} {mean_max(dist[('cv', 'top-left')]):>9} "
                   f"| {found['lut']:4.0%}/{found['cv']:.0%}")
         for pipe, label in (("lut", "LUT"), ("cv", "OpenCV")):
             for s in SITINGS:
                 dx, dy = bias[len(classifiers)][(pipe, s)]
                 bias_lines.append(f"  {size:<5} {label:<7} {s:<9} mean offset (dx, dy) = "
                                   f"({dx:+.3f}, {dy:+.3f}) px")
-    print("err = mean/max distance of the found centroid from the true centre; found = LUT/OpenCV "
-          "share of (frame, colour) located, camera siting")
+    print("found = share of (frame, colour) located by LUT/OpenCV, camera siting")
     print("signed centroid offsets, 8 colours (found - true; + is right/down):")
     print("\n".join(bias_lines))
     print(f"after the run: {load()}")
