@@ -26,7 +26,7 @@ frames in turn (``--passes`` times, alternating), each call timed on its own.
 
 Examples (from the repository root)::
 
-    .venv/bin/python -m bench.vision --quick     # 40 frames, 1 pass: under a minute
+    .venv/bin/python -m bench.vision --quick     # 30 frames, 1 pass: about a minute
     .venv/bin/python -m bench.vision             # the documented run: 300 frames x 3 passes
 """
 
@@ -255,10 +255,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--opencv-threads", type=int, default=None,
                         help="cv2.setNumThreads (default: OpenCV's own choice)")
-    parser.add_argument("--quick", action="store_true", help="40 frames, 1 pass")
+    parser.add_argument("--quick", action="store_true", help="30 frames, 1 pass")
     args = parser.parse_args(argv)
     if args.quick:
-        args.frames, args.passes = 40, 1
+        args.frames, args.passes = 30, 1
     if args.opencv_threads is not None:
         cv2.setNumThreads(args.opencv_threads)
     print(describe(f"numpy {np.__version__}",
