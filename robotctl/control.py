@@ -10,9 +10,37 @@ Protocol (one request per line, one answer per line, several per connection)::
     <- {"ok": false, "command": "reset-done", "error": "not waiting for a reset"}
 
 Commands: :data:`COMMANDS`. The answer is the daemon's, made after it acted (a client shows it,
-never its own guess). The socket is created with the configured mode (no access for others);
-the server refuses to start over a path that is not its own socket, and :func:`request` refuses
-a socket that others may write to.
+never its own guess). A request is at most :data:`MAX_LINE` bytes; an answer may be longer.
+
+What ``robotctl view`` asks (read-only; nothing here moves the robot)::
+
+    -> {"command": "snapshot"}
+    <- {"ok": true, "command": "snapshot", ...the status fields...,
+        "view": {"seq": 812, "episode": 12, "step": 40,
+                 "frame": {"jpeg": "<base64>", "width": 320, "height": 240,
+                           "source_size": [320, 240]},
+                 "colours": {"red": "#e53935"},
+                 "centroids": {"red": [163.5, 118.0]},    (full-resolution pixels, or null)
+                 "state": [0.51, 0.49], "action": [0.2, -0.1], "random": false,
+                 "explore_p": 0.5, "reward": -0.02, "distance": 0.02,
+                 "value": {"n": 21, "lo": -1.0, "hi": 1.0, "q": [...n*n, row = right wheel...],
+                           "greedy": [0.1, 0.3], "wires": [[l, r, q], ...] or null}}}
+    -> {"command": "episodes", "since": 0}
+    <- {"ok": true, "command": "episodes", "total": 13,
+        "episodes": [{"index": 0, "steps": 100, "final_distance": 0.21, ...}, ...]}
+
+``view`` is null until the controller has stepped. Its ``frame`` is the latest camera frame the
+controller sensed, at most QVGA, with the pixels the colour classifier assigned to a colour
+tinted in that colour; ``state``, ``centroids`` and ``value`` (Q over a ``n x n`` grid of the
+action square, at that state) belong to that frame, ``action`` is the one executed before it
+was sensed (``random``: exploratory, else greedy). The control thread only hands a reference
+over per step; encoding happens on the server thread, when a client asks, at most once
+per :data:`robotctl.feed.MIN_PERIOD_S` (a faster client gets the same ``seq`` again).
+``episodes`` answers at most :data:`EPISODES_PER_ANSWER` rows from index ``since``.
+
+The socket is created with the configured mode (no access for others); the server refuses to
+start over a path that is not its own socket, and :func:`request` refuses a socket that others
+may write to.
 """
 
 from __future__ import annotations
@@ -33,11 +61,12 @@ from robotctl.errors import ConfigError, ControlError
 
 log = logging.getLogger(__name__)
 
-COMMANDS = ("status", "pause", "resume", "stop", "reset-done")
+COMMANDS = ("status", "pause", "resume", "stop", "reset-done", "snapshot", "episodes")
 MAX_LINE = 4096  # bytes; a longer request is refused
+EPISODES_PER_ANSWER = 1000
 
 
-Handler = Callable[[str], dict[str, Any]]
+Handler = Callable[[str, dict[str, Any]], dict[str, Any]]
 
 
 class ControlServer:
@@ -46,8 +75,8 @@ class ControlServer:
     Args:
         path: socket path (its folder must exist).
         mode: permission bits, e.g. 0o660.
-        handle: ``handle(command) -> answer fields``; runs on the server thread and must only
-            read or set thread-safe state.
+        handle: ``handle(command, request) -> answer fields`` (``request``: the whole JSON
+            object); runs on the server thread and must only read or set thread-safe state.
     """
 
     def __init__(self, path: Path, *, mode: int, handle: Handler) -> None:
@@ -164,14 +193,14 @@ class ControlServer:
         try:
             request = json.loads(line)
             command = request["command"] if isinstance(request, dict) else None
-        except (ValueError, KeyError):
-            command = None
+        except (ValueError, KeyError, TypeError):
+            command, request = None, None
         if command not in COMMANDS:
             self._send(conn, {"ok": False, "error": "expected a JSON line like "
                               f'{{"command": "status"}}, commands: {", ".join(COMMANDS)}'})
             return
         try:
-            answer = {"ok": True, "command": command, **self.handle(command)}
+            answer = {"ok": True, "command": command, **self.handle(command, request)}
         except Exception as e:  # a bug in the handler must not kill the server thread
             log.exception("control command %s failed", command)
             answer = {"ok": False, "command": command, "error": str(e)}
@@ -187,28 +216,46 @@ class ControlServer:
             conn.setblocking(False)
 
 
-def request(path: Path, command: str, *, timeout_s: float = 5.0) -> dict[str, Any]:
-    """Send ``command`` to the daemon at ``path`` and return its answer.
-
-    Raises ControlError when the socket is missing, refused, writable by others, or silent.
-    """
+def check_socket(path: Path) -> None:
+    """Raise ControlError unless ``path`` is a socket that others may not write to."""
     path = Path(path)
-    if command not in COMMANDS:
-        raise ConfigError(f"unknown command {command!r}, expected one of {', '.join(COMMANDS)}")
     try:
         st = os.stat(path)
     except FileNotFoundError:
         raise ControlError(f"{path}: no control socket (is robotctl run running?)") from None
+    except OSError as e:
+        raise ControlError(f"{path}: {e.strerror or e}") from e
     if not stat.S_ISSOCK(st.st_mode):
         raise ControlError(f"{path}: not a socket")
     if st.st_mode & 0o002:
         raise ControlError(f"{path}: the socket is writable by everyone (mode "
                            f"{stat.S_IMODE(st.st_mode):o}); refusing to talk to it")
+
+
+def encode_request(command: str, **fields: Any) -> bytes:
+    """One request line; ConfigError for an unknown command or a line over :data:`MAX_LINE`."""
+    if command not in COMMANDS:
+        raise ConfigError(f"unknown command {command!r}, expected one of {', '.join(COMMANDS)}")
+    line = (json.dumps({"command": command, **fields}) + "\n").encode()
+    if len(line) > MAX_LINE:
+        raise ConfigError(f"request {command!r} is longer than {MAX_LINE} bytes")
+    return line
+
+
+def request(path: Path, command: str, *, timeout_s: float = 5.0, **fields: Any) -> dict[str, Any]:
+    """Send ``command`` (with ``fields``, e.g. ``since=10``) to the daemon at ``path`` and
+    return its answer.
+
+    Raises ControlError when the socket is missing, refused, writable by others, or silent.
+    """
+    path = Path(path)
+    line = encode_request(command, **fields)
+    check_socket(path)
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
         s.settimeout(timeout_s)
         try:
             s.connect(str(path))
-            s.sendall((json.dumps({"command": command}) + "\n").encode())
+            s.sendall(line)
             data = b""
             while not data.endswith(b"\n"):
                 chunk = s.recv(65536)

@@ -16,9 +16,11 @@ Episode ``k`` starts where ``task.start`` says, drawn from that episode's own ra
 a person is asked on a real robot (never from inside a step).
 
 ``info`` holds the task's metrics (e.g. ``distance``), ``outcome`` ("" until the episode ends),
-``episode``, and ``timings``: seconds spent in ``act`` (action, stop and settle), ``capture``,
-``classify``, ``read`` and ``observe``; ``sensed_at`` is the ``time.monotonic()`` of the sensing
-and ``time_s`` the env clock's time then (simulated time in the simulator).
+``episode``, ``detections`` (the classifier's centroids, {} without a camera), and ``timings``:
+seconds spent in ``act`` (action, stop and settle), ``capture``, ``classify``, ``read`` and
+``observe``; ``sensed_at`` is the ``time.monotonic()`` of the sensing and ``time_s`` the env
+clock's time then (simulated time in the simulator). :attr:`RobotEnv.last_frame` is the latest
+frame sensed (a reference; no camera here writes a frame after capturing it).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from typing import Any, Protocol, TextIO
 
 import numpy as np
 
-from drivers.base import Camera, Driver, Simulation
+from drivers.base import Camera, Driver, Frame, Simulation
 from robotctl import seeding
 from robotctl.checks import finite, require
 from robotctl.clock import Clock
@@ -160,6 +162,8 @@ class RobotEnv:
         self.steps = 0  # steps taken in the current episode
         self._next_episode = 0
         self._sensed_clock = 0.0
+        self._detections: dict[str, tuple[float, float] | None] = {}
+        self.last_frame: Frame | None = None  # the latest frame sensed (for robotctl view)
 
     # -- Gymnasium's calling convention ---------------------------------------------------------
     def reset(
@@ -240,7 +244,7 @@ class RobotEnv:
         sensed_at, self._sensed_clock = time.monotonic(), self.clock.now()
         t = time.perf_counter()
         if senses.colours:
-            frame = self.camera.capture()
+            frame = self.last_frame = self.camera.capture()
             t1 = time.perf_counter()
             detections = self.classifier.centroids(frame)
             t2 = time.perf_counter()
@@ -253,9 +257,11 @@ class RobotEnv:
             timings["read"] = t1 - t
             t = t1
         obs = self.task.observe(detections, sensors)
+        self._detections = detections
         timings["observe"] = time.perf_counter() - t
         return obs, timings, sensed_at
 
     def _info(self, obs: Observation, timings: dict[str, float], sensed_at: float) -> dict:
         return {**obs.metrics, "outcome": obs.outcome, "episode": self.episode,
+                "detections": self._detections,
                 "timings": timings, "sensed_at": sensed_at, "time_s": self._sensed_clock}

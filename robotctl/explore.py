@@ -20,6 +20,7 @@ mode), so a seeded run replays exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -64,6 +65,15 @@ def wire_spread(u: np.ndarray, q: np.ndarray) -> float:
     return float(dist.sum() / (len(q) - 1))
 
 
+class Choice(NamedTuple):
+    """What :meth:`Explorer.decide` chose: the action, the probability ``p`` that it would be
+    random, and whether it was (``random``; False: the greedy action)."""
+
+    action: np.ndarray
+    p: float
+    random: bool
+
+
 class Explorer:
     """Chooses the executed action from a policy; see the module docstring for the modes."""
 
@@ -81,9 +91,14 @@ class Explorer:
         Raises:
             ConfigError: "adaptive" mode with a policy that has no wires.
         """
+        action, p, _ = self.decide(policy, state, rng)
+        return action, p
+
+    def decide(self, policy: Policy, state: np.ndarray, rng: np.random.Generator) -> Choice:
+        """:meth:`choose`, also saying whether the action was random (same draws, same action)."""
         cfg = self.config
         if cfg.mode == "none":
-            return np.array(policy.greedy(state), dtype=float), 0.0
+            return Choice(np.array(policy.greedy(state), dtype=float), 0.0, False)
         if cfg.mode == "epsilon":
             greedy, p = np.asarray(policy.greedy(state), dtype=float), cfg.epsilon
         else:
@@ -97,10 +112,11 @@ class Explorer:
             greedy = np.asarray(u[np.argmax(q)], dtype=float)
             p = float(np.exp(-wire_spread(u, q) / cfg.temperature))
         if rng.random() >= p:
-            return greedy.copy(), p
+            return Choice(greedy.copy(), p, False)
         if cfg.sigma == 0:
-            return rng.uniform(-1.0, 1.0, greedy.shape), p
-        return np.clip(greedy + cfg.sigma * rng.standard_normal(greedy.shape), -1.0, 1.0), p
+            return Choice(rng.uniform(-1.0, 1.0, greedy.shape), p, True)
+        return Choice(np.clip(greedy + cfg.sigma * rng.standard_normal(greedy.shape), -1.0, 1.0),
+                      p, True)
 
 
 def make_explorer(config: ExploreConfig | None = None, *, learner: str | None = None) -> Explorer:

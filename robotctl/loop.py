@@ -44,7 +44,8 @@ class StepRecord:
         explore_p: probability that the action was random.
         timings: seconds per stage (:data:`STAGES`).
         sensed_at: ``time.monotonic()`` when the next state was sensed.
-        info: the env's info for the step (task metrics, outcome).
+        info: the env's info for the step (task metrics, outcome, the camera's ``detections``).
+        explored: the action was a random one (False: the policy's greedy action).
     """
 
     episode: int
@@ -55,6 +56,7 @@ class StepRecord:
     timings: dict[str, float]
     sensed_at: float
     info: dict
+    explored: bool = False
 
 
 StepHook = Callable[[StepRecord], None]
@@ -129,7 +131,7 @@ class Controller:
         done = info["terminal"]
         while not done:
             t0 = time.perf_counter()
-            action, p = self.explorer.choose(self.learner.current(), state, rng)
+            action, p, explored = self.explorer.decide(self.learner.current(), state, rng)
             policy_s = time.perf_counter() - t0
             nxt, reward, terminated, truncated, info = self.env.step(action)
             t1 = time.perf_counter()
@@ -139,7 +141,7 @@ class Controller:
             tally.add(reward, p, info.get("distance", math.nan))
             self.steps += 1
             record = StepRecord(index, tally.steps - 1, experience, learned, p, timings,
-                                info["sensed_at"], info)
+                                info["sensed_at"], info, explored)
             for hook in self.hooks:
                 hook(record)
             if terminated:

@@ -15,37 +15,29 @@ Life of the daemon:
    ``build()`` is retried with a doubling back-off while the watchdog is fed; the run continues.
 6. SIGTERM, SIGINT or ``stop``: the episode in progress is recorded ("interrupted"), the motors
    stop, the store is flushed, a checkpoint written; exit 0.
+
+The control socket's side (status, pause, stop, resets, the view feed) is
+:class:`robotctl.live.LiveRun`, which ``robotctl sim --view`` shares.
 """
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import logging
-import threading
-import time
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from robotctl.build import Run, build, latest_checkpoint
 from robotctl.config import RunConfig
 from robotctl.control import ControlServer
-from robotctl.env import describe
+from robotctl.env import SimResetter
 from robotctl.errors import DriverError
-from robotctl.loop import StepRecord
+from robotctl.live import LATENCY_WINDOW, STATUS_PERIOD_S, LiveRun, SocketResetter, StopRequested
 from robotctl.sdnotify import Notifier
-from robotctl.tasks.base import Start
 
 log = logging.getLogger(__name__)
 
-STATUS_PERIOD_S = 1.0
-LATENCY_WINDOW = 1000  # control steps the status's loop latency p99 is taken over
-
-
-class StopRequested(KeyboardInterrupt):
-    """``robotctl ctl stop``: unwinds the loop like SIGTERM."""
+__all__ = ["LATENCY_WINDOW", "STATUS_PERIOD_S", "Daemon", "Paths", "SocketResetter",
+           "StopRequested"]
 
 
 def _first_dir(value: str | None) -> Path | None:
@@ -69,53 +61,26 @@ class Paths:
         return cls(run_dir, runtime / d.socket)
 
 
-class Daemon:
+class Daemon(LiveRun):
     """One ``robotctl run``; see the module docstring.
 
     Args:
         config: the validated configuration (its clock is forced to "realtime").
         source: the config file, named in messages.
         environ: the process environment (systemd's variables are read here, once).
+        confirm_resets: on the simulator too, wait for ``reset-done`` before every episode
+            (then the simulator places the robot): the real robot's protocol, rehearsed.
     """
 
-    def __init__(self, config: RunConfig, source: str, environ: dict[str, str]) -> None:
+    def __init__(self, config: RunConfig, source: str, environ: dict[str, str], *,
+                 confirm_resets: bool = False) -> None:
         self.config = dataclasses.replace(
             config, run=dataclasses.replace(config.run, clock="realtime"))
+        super().__init__(self.config.loop, notifier=Notifier.from_environ(environ),
+                         reset_timeout_s=self.config.daemon.reset_timeout_s)
         self.source = source
+        self.confirm_resets = confirm_resets
         self.paths = Paths.resolve(self.config, environ)
-        self.notifier = Notifier.from_environ(environ)
-        interval = self.notifier.watchdog_interval_s()
-        self.watchdog_s = interval if interval is not None else None
-        self._lock = threading.Lock()
-        self._status: dict[str, Any] = {"state": "starting", "link": "connecting"}
-        self._paused = threading.Event()
-        self._stop = threading.Event()
-        self._reset_done = threading.Event()
-        self._next_ping = 0.0
-        self._next_status = 0.0
-        self._run: Run | None = None
-        self._loop_ms: collections.deque[float] = collections.deque(maxlen=LATENCY_WINDOW)
-
-    # -- the control socket's side (server thread) --------------------------------------------
-    def handle(self, command: str) -> dict[str, Any]:
-        if command == "pause":
-            self._paused.set()
-        elif command == "resume":
-            self._paused.clear()
-        elif command == "stop":
-            self._stop.set()
-        elif command == "reset-done":
-            with self._lock:
-                waiting = self._status.get("waiting_reset")
-            if not waiting:
-                return {"ok": False, "error": "not waiting for a reset"}
-            self._reset_done.set()
-        with self._lock:
-            answer = dict(self._status, paused=self._paused.is_set(),
-                          stopping=self._stop.is_set())
-        window = list(self._loop_ms)  # a copy: the control thread appends meanwhile
-        answer["loop_p99_ms"] = round(float(np.percentile(window, 99)), 3) if window else None
-        return answer
 
     # -- the control thread -------------------------------------------------------------------
     def serve(self) -> int:
@@ -152,7 +117,7 @@ class Daemon:
                 continue
             wait = self.config.daemon.reconnect_min_s
             with run:
-                self._run = run
+                self.attach(run)
                 if not ready:
                     self.notifier.ready()
                     ready = True
@@ -164,7 +129,7 @@ class Daemon:
                     self._set(state="reconnecting", link="down", error=str(e))
                     continue
                 finally:
-                    self._run = None
+                    self.attach(None)
             log.info("run complete: %d episodes in %s", len(summary["episodes"]),
                      self.paths.run_dir)
             return 0
@@ -173,91 +138,12 @@ class Daemon:
         resume = (self.paths.run_dir / "run.db").exists()
         run = build(self.config, out=self.paths.run_dir, resume=resume,
                     resetter=SocketResetter(self), source=self.source)
+        if self.confirm_resets and isinstance(run.env.resetter, SimResetter):
+            run.env.resetter = SocketResetter(self, then=run.env.resetter)
         if resume:
             checkpoint, episodes = latest_checkpoint(self.paths.run_dir)
             log.info("resumed the run in %s after %d episodes (%s)", self.paths.run_dir,
                      episodes, checkpoint.name if checkpoint else "no checkpoint yet")
         else:
             log.info("started a new run in %s", self.paths.run_dir)
-        run.controller.hooks.append(self.on_step)
         return run
-
-    def on_step(self, record: StepRecord) -> None:
-        """After every step, on the control thread: watchdog, status, pause and stop."""
-        loop = self.config.loop
-        loop_ms = 1000 * (sum(record.timings.values()) - loop.action_time_s
-                          - loop.settle_time_s)
-        self._loop_ms.append(loop_ms)
-        run = self._run
-        if run is not None:
-            offered = run.thread.offered
-            self._set(episode=record.episode, step=record.step, last_loop_ms=round(loop_ms, 3),
-                      drop_rate=round(run.thread.dropped / offered, 4) if offered else 0.0,
-                      learner={"offered": offered, "learned": run.thread.learned,
-                               "dropped": run.thread.dropped},
-                      action=[round(float(a), 3) for a in record.experience.action])
-        self.tick()
-        while self._paused.is_set() and not self._stop.is_set():
-            self._set(state="paused")
-            self._sleep(0.1)
-        if self._status.get("state") == "paused":
-            self._set(state="running")
-        if self._stop.is_set():
-            raise StopRequested("stop command")
-
-    def tick(self) -> None:
-        """Feed the watchdog and publish STATUS= when due (control thread only)."""
-        now = time.monotonic()
-        if self.watchdog_s is not None and now >= self._next_ping:
-            self.notifier.watchdog()
-            self._next_ping = now + self.watchdog_s
-        if now >= self._next_status:
-            self._next_status = now + STATUS_PERIOD_S
-            with self._lock:
-                s = dict(self._status)
-            text = (f"{s.get('state')}: episode {s.get('episode', 0)}, step {s.get('step', 0)}, "
-                    f"drop rate {100 * s.get('drop_rate', 0.0):.1f}%, link {s.get('link')}")
-            if s.get("error"):
-                text += f" ({s['error']})"
-            self.notifier.status(text)
-
-    def _sleep(self, seconds: float) -> None:
-        """Wait on the control thread, feeding the watchdog; a stop ends the wait."""
-        end = time.monotonic() + seconds
-        while (left := end - time.monotonic()) > 0:
-            self.tick()
-            if self._stop.is_set():
-                raise StopRequested("stop command")
-            self._stop.wait(min(left, 0.1))
-
-    def _set(self, **fields: Any) -> None:
-        with self._lock:
-            self._status.update(fields)
-
-    def wait_for_reset(self, start: Start, episode: int) -> None:
-        """A real robot's reset: ask through the socket, wait for ``reset-done``."""
-        prompt = f"episode {episode + 1}: put the robot {describe(start)}"
-        log.info("%s, then run: robotctl ctl reset-done", prompt)
-        self._reset_done.clear()
-        self._set(state="waiting for reset", waiting_reset=prompt)
-        timeout = self.config.daemon.reset_timeout_s
-        end = time.monotonic() + timeout if timeout > 0 else None
-        try:
-            while not self._reset_done.is_set():
-                if end is not None and time.monotonic() >= end:
-                    log.warning("no reset-done within %g s; starting episode %d as it is",
-                                timeout, episode + 1)
-                    break
-                self._sleep(0.1)
-        finally:
-            self._set(state="running", waiting_reset=None)
-
-
-class SocketResetter:
-    """The daemon's Resetter: the control socket's ``reset-done`` answers the prompt."""
-
-    def __init__(self, daemon: Daemon) -> None:
-        self.daemon = daemon
-
-    def reset(self, start: Start, *, episode: int, seed: int) -> None:
-        self.daemon.wait_for_reset(start, episode)

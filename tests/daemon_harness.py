@@ -19,10 +19,11 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 class Daemon:
-    """``robotctl run --config CONFIG`` under ``root``; notifications collected in ``notes``."""
+    """``robotctl run --config CONFIG [ARGS]`` under ``root``; notifications collected in
+    ``notes``."""
 
     def __init__(self, root: Path, config: str, *, env: dict[str, str] | None = None,
-                 watchdog_usec: int = 400_000) -> None:
+                 watchdog_usec: int = 400_000, args: tuple[str, ...] = ()) -> None:
         self.root = root
         (root / "state").mkdir(parents=True, exist_ok=True)
         (root / "runtime").mkdir(mode=0o750, parents=True, exist_ok=True)
@@ -47,7 +48,8 @@ class Daemon:
         environ.pop("WATCHDOG_PID", None)
         with self.log.open("wb") as err:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "robotctl.cli", "run", "--config", str(self.config)],
+                [sys.executable, "-m", "robotctl.cli", "run", "--config", str(self.config),
+                 *args],
                 stdout=subprocess.DEVNULL, stderr=err, cwd=root, env=environ)
 
     def _read(self) -> None:

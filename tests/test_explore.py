@@ -130,3 +130,20 @@ def test_none_is_greedy_and_seeded_runs_replay():
 def test_bad_config_values_name_the_field(kwargs, field):
     with pytest.raises(ConfigError, match=field):
         ExploreConfig(**kwargs)
+
+
+def test_decide_makes_the_same_choice_as_choose_and_says_whether_it_was_random():
+    policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
+    explorer = make_explorer(ExploreConfig(epsilon=0.5))
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    flags = []
+    for _ in range(200):
+        action, p = explorer.choose(policy, STATE, a)
+        choice = explorer.decide(policy, STATE, b)
+        np.testing.assert_array_equal(action, choice.action)
+        assert p == choice.p
+        greedy = np.array_equal(choice.action, policy.greedy(STATE))
+        assert choice.random is not greedy  # a Gaussian draw never lands on the greedy action
+        flags.append(choice.random)
+    assert 60 < sum(flags) < 140
+    assert make_explorer(ExploreConfig(mode="none")).decide(policy, STATE, a).random is False

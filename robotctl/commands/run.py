@@ -19,6 +19,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, required=True,
                    help="TOML file: tables [run], [loop], [daemon], [centre], [wirefit], "
                    "[explore] (see systemd/robotctl.toml)")
+    p.add_argument("--confirm-resets", action="store_true",
+                   help="on the simulator too, wait for 'robotctl ctl reset-done' (or the view's "
+                   "button) before every episode, as on a real robot; the simulator then places "
+                   "the robot itself")
 
 
 def _stop_once(signum: int, frame: object) -> None:
@@ -30,7 +34,8 @@ def _stop_once(signum: int, frame: object) -> None:
 
 def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)  # every key checked before anything is opened
-    daemon = Daemon(config, str(args.config), dict(os.environ))
+    daemon = Daemon(config, str(args.config), dict(os.environ),
+                    confirm_resets=args.confirm_resets)
     signal.signal(signal.SIGTERM, _stop_once)
     signal.signal(signal.SIGINT, _stop_once)
     return daemon.serve()

@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 from robotctl.build import SUMMARY, TIMING, build, stored_config
 from robotctl.config import CLOCKS, RunConfig, load_config
+from robotctl.control import ControlServer
 from robotctl.errors import ConfigError
 from robotctl.learners import LEARNERS
+from robotctl.live import LiveRun, StopRequested
 from robotctl.loop import EpisodeResult
 from robotctl.plots import learning_curve
 from robotctl.progress import Progress
@@ -42,6 +46,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--baseline", choices=("random",), default=None,
                    help="also run the random policy with the same seed into "
                    "<out>/baseline-random and plot it alongside")
+    p.add_argument("--view", action="store_true",
+                   help="serve the daemon's control socket while learning, so that "
+                   "'robotctl view --socket PATH' can show the run (and pause, resume or stop "
+                   "it); add --clock realtime to watch it at the robot's pace")
+    p.add_argument("--socket", type=Path, default=None, metavar="PATH",
+                   help="with --view: the control socket (default <out>/robotctl.sock)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true",
                       help="continue the interrupted run in --out with its own configuration")
@@ -85,22 +95,48 @@ def run(args: argparse.Namespace) -> int:
         baseline = dataclasses.replace(
             config, run=dataclasses.replace(config.run, learner=args.baseline))
         runs[args.baseline] = (out / f"baseline-{args.baseline}", baseline)
+    if args.socket is not None and not args.view:
+        raise ConfigError("--socket: only with --view")
     summaries = {}
-    for learner, (folder, cfg) in runs.items():
-        source = str(args.config) if args.config else "defaults"
-        with build(cfg, out=folder, resume=args.resume, force=args.force, source=source) as r:
-            done = len(r.results)
-            progress = Progress(cfg.run.episodes, f"{learner:>8}")
-            if done:
-                progress.update(done, f"resumed after {done} episodes")
+    with contextlib.ExitStack() as stack:
+        live = None
+        if args.view:
+            live = LiveRun(config.loop)
+            path = args.socket or out / "robotctl.sock"
+            if args.socket is None:
+                out.mkdir(parents=True, exist_ok=True)
+            stack.enter_context(ControlServer(path, mode=config.daemon.socket_mode,
+                                              handle=live.handle))
+            print(f"control socket {path}: watch with: robotctl view --socket {path}",
+                  file=sys.stderr, flush=True)
+        for learner, (folder, cfg) in runs.items():
+            source = str(args.config) if args.config else "defaults"
+            with build(cfg, out=folder, resume=args.resume, force=args.force,
+                       source=source) as r:
+                done = len(r.results)
+                progress = Progress(cfg.run.episodes, f"{learner:>8}")
+                if done:
+                    progress.update(done, f"resumed after {done} episodes")
 
-            def show(e: EpisodeResult, progress: Progress = progress) -> None:
-                final = "  n/a" if e.final_distance != e.final_distance else (
-                    f"{e.final_distance:.3f}")
-                progress.update(e.index + 1, f"final {final} {e.outcome:<7} p_rnd "
-                                f"{e.explore_p:.2f}")
+                def show(e: EpisodeResult, progress: Progress = progress) -> None:
+                    final = "  n/a" if e.final_distance != e.final_distance else (
+                        f"{e.final_distance:.3f}")
+                    progress.update(e.index + 1, f"final {final} {e.outcome:<7} p_rnd "
+                                    f"{e.explore_p:.2f}")
 
-            summaries[learner] = r.execute(on_episode=show)
+                if live is not None:
+                    live.attach(r)
+                    live.set_status(state="running", link="connected", run=str(folder))
+                try:
+                    summaries[learner] = r.execute(on_episode=show)
+                except StopRequested:
+                    print(f"robotctl sim: stopped by the stop command; motors stopped, "
+                          f"{folder} keeps the finished episodes (--resume continues)",
+                          file=sys.stderr)
+                    return 0
+                finally:
+                    if live is not None:
+                        live.attach(None)
     learning_curve({k: v for k, v in summaries.items()}, out / "learning_curve.png",
                    title=f"{config.run.task}, seed {config.run.seed}, {config.run.clock}")
     episodes = config.run.episodes

@@ -1,0 +1,94 @@
+"""The view feed: what the control thread hands over, and what a snapshot encodes from it."""
+
+from __future__ import annotations
+
+import base64
+
+import cv2
+import numpy as np
+
+from drivers import open_driver
+from drivers.base import Frame
+from robotctl.feed import ViewFeed
+from robotctl.learners import make_learner
+from robotctl.learners.base import Experience
+from robotctl.loop import StepRecord
+from robotctl.vision import ColourClassifier
+
+
+def record(state, action=(0.2, -0.4), detections=None, explored=True, step=3) -> StepRecord:
+    e = Experience(np.array([0.5, 0.5]), np.array(action), -0.1, np.array(state), False)
+    info = {"distance": 0.1, "outcome": "", "detections": detections or {}}
+    return StepRecord(1, step, e, True, 0.5, {}, 0.0, info, explored)
+
+
+def sim_frame():
+    with open_driver("sim://centre?seed=5") as sim:
+        frame = sim.camera.renderer.render((2.0, 1.95, 0.3))
+        clf = ColourClassifier.fit(sim.calibration_samples(["red"]))
+    return Frame(frame), clf
+
+
+def test_a_snapshot_tints_the_classified_pixels_and_carries_the_centroid_and_q_grid():
+    frame, clf = sim_frame()
+    where = clf.centroids(frame)
+    assert where["red"] is not None
+    policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
+    feed = ViewFeed(clf)
+    assert feed.snapshot() is None  # nothing offered yet
+    feed.offer(record([0.4, 0.6], detections=where), frame, policy)
+    view = feed.snapshot()
+    assert view["seq"] == 1 and view["episode"] == 1 and view["step"] == 3
+    assert view["random"] is True and view["action"] == [0.2, -0.4]
+    assert view["centroids"]["red"] == [round(where["red"][0], 2), round(where["red"][1], 2)]
+    assert view["colours"] == {"red": "#e53935"}
+    jpeg = np.frombuffer(base64.b64decode(view["frame"]["jpeg"]), np.uint8)
+    image = cv2.imdecode(jpeg, cv2.IMREAD_COLOR)
+    assert image.shape == (240, 320, 3) and view["frame"]["source_size"] == [320, 240]
+    # classified pixels are tinted towards the class colour, the others left alone
+    bits = cv2.resize(clf.classify(frame), (320, 240), interpolation=cv2.INTER_NEAREST)
+    raw = cv2.cvtColor(frame.data, cv2.COLOR_YUV2BGR_I420).astype(float)
+    inside = bits != 0
+    assert inside.sum() > 100
+    tinted = image.astype(float)
+    assert np.abs(tinted[~inside] - raw[~inside]).mean() < 4  # JPEG noise only
+    red = np.array([53, 57, 229], float)  # BGR of #e53935
+    assert np.abs(tinted[inside] - red).mean() < 0.7 * np.abs(raw[inside] - red).mean()
+    value = view["value"]
+    assert value["n"] == 21 and len(value["q"]) == 441 and all(
+        isinstance(q, float) for q in value["q"])
+    u, q = policy.wires(np.array([0.4, 0.6]))
+    assert len(value["wires"]) == len(q)
+    np.testing.assert_allclose(value["greedy"], u[np.argmax(q)], atol=1e-3)
+    # Q on the grid is the policy's own: row i is the right wheel, column j the left
+    grid = np.linspace(-1, 1, 21)
+    expect = policy.q_values(np.array([0.4, 0.6]), np.array([[grid[5], grid[17]]]))[0]
+    assert abs(value["q"][17 * 21 + 5] - expect) < 1e-3
+
+
+def test_encoding_is_bounded_and_only_on_demand():
+    frame, clf = sim_frame()
+    policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
+    feed = ViewFeed(clf, min_period_s=60.0)
+    for i in range(500):  # the control thread: no encoding however many steps
+        feed.offer(record([0.4, 0.6], step=i), frame, policy)
+    assert feed.encodings == 0
+    first = feed.snapshot()
+    feed.offer(record([0.4, 0.6], step=999), frame, policy)
+    again = feed.snapshot()  # within the period: the same encoding again
+    assert feed.encodings == 1 and again is first and first["seq"] == 500
+    feed.min_period_s = 0.0
+    assert feed.snapshot()["seq"] == 501 and feed.encodings == 2
+    assert feed.snapshot()["seq"] == 501 and feed.encodings == 2  # nothing new: no work
+
+
+def test_the_random_policy_is_not_asked_for_a_greedy_action_from_the_server_thread():
+    frame, clf = sim_frame()
+    learner = make_learner("random", 2, 2, seed=0)
+    policy = learner.snapshot()
+    before = learner.rng.bit_generator.state
+    feed = ViewFeed(clf, min_period_s=0.0)
+    feed.offer(record([0.4, 0.6]), frame, policy)
+    value = feed.snapshot()["value"]
+    assert learner.rng.bit_generator.state == before  # the control thread's stream untouched
+    assert value["greedy"] is None and value["wires"] is None  # it values every action alike
