@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 from robotctl.errors import RobotctlError
 
-COMMANDS = ("sim", "run", "ctl", "profile", "calibrate", "plot", "drive", "sensors")
+COMMANDS = ("sim", "run", "ctl", "view", "profile", "calibrate", "plot", "drive", "sensors")
 
 log = logging.getLogger("robotctl")
 
