@@ -34,8 +34,10 @@ controller sensed, at most QVGA, with the pixels the colour classifier assigned 
 tinted in that colour; ``state``, ``centroids`` and ``value`` (Q over a ``n x n`` grid of the
 action square, at that state) belong to that frame, ``action`` is the one executed before it
 was sensed (``random``: exploratory, else greedy). The control thread only hands a reference
-over per step; encoding happens on the server thread, when a client asks, at most once
-per :data:`robotctl.feed.MIN_PERIOD_S` (a faster client gets the same ``seq`` again).
+over per step; the view feed's thread encodes steps while a client keeps asking (it stops
+:data:`robotctl.feed.WATCH_S` after the last ask), at most once per
+:data:`robotctl.feed.MIN_PERIOD_S`: a faster client gets the same ``seq`` again, and the first
+ask after a pause in asking may get ``view`` null.
 ``episodes`` answers at most :data:`EPISODES_PER_ANSWER` rows from index ``since``.
 
 The socket is created with the configured mode (no access for others); the server refuses to
@@ -67,6 +69,11 @@ EPISODES_PER_ANSWER = 1000
 
 
 Handler = Callable[[str, dict[str, Any]], dict[str, Any]]
+
+
+class RawJSON(str):
+    """A value of an answer that is JSON text already (the view feed's encoded step): sent as
+    it is, so that the server thread does not encode it again."""
 
 
 class ControlServer:
@@ -208,7 +215,12 @@ class ControlServer:
 
     @staticmethod
     def _send(conn: socket.socket, answer: dict) -> None:
-        data = (json.dumps(answer, allow_nan=False, default=str) + "\n").encode()
+        raw = {k: v for k, v in answer.items() if isinstance(v, RawJSON)}
+        text = json.dumps({k: v for k, v in answer.items() if k not in raw}, allow_nan=False,
+                          default=str)
+        if raw:  # splice JSON text in before the closing brace
+            text = text[:-1] + "".join(f", {json.dumps(k)}: {v}" for k, v in raw.items()) + "}"
+        data = (text + "\n").encode()
         with contextlib.suppress(OSError):
             conn.setblocking(True)
             conn.settimeout(1.0)

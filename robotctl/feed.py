@@ -1,27 +1,35 @@
 """The view feed: what ``robotctl view`` shows, published without slowing the control loop.
 
-Two sides, two threads:
+Three parties:
 
 * the **control thread** calls :meth:`ViewFeed.offer` once per step with the step's record, the
   frame it sensed and the executing policy: one tuple into a latest-wins slot (a reference
-  assignment; nothing is copied, encoded, queued or locked). A slot nobody reads is replaced by
-  the next step's.
-* the **control socket's server thread** calls :meth:`ViewFeed.snapshot` when a view asks
-  (``{"command": "snapshot"}``): if the slot holds a newer step than the last one encoded and
-  :data:`MIN_PERIOD_S` has passed since, it encodes that step (the frame tinted by the
-  classifier, as JPEG; Q over a small grid of the action square; the wires), otherwise it
-  answers the last encoding again. So the work is bounded at 1 / MIN_PERIOD_S encodings a
-  second however many views poll, and no view asking means no work at all.
+  assignment, and an event set while a view is watching). Nothing is copied, encoded, queued or
+  waited for; a slot nobody encodes is replaced by the next step's.
+* the **feed thread** (:meth:`ViewFeed.start`) encodes the newest slot (the frame tinted by the
+  classifier, as JPEG; Q over a small grid of the action square; the wires) into JSON, at most
+  once per :data:`MIN_PERIOD_S`, and only while a view has asked within :data:`WATCH_S`: with
+  no view there is no work at all. Like the learner thread it waits :data:`HOLDOFF_S` after the
+  step before it starts, so that it runs while the robot carries out the action rather than
+  while the next command is chosen, and (on Linux) at a lower priority (:data:`NICE`). Most of
+  its time is spent in OpenCV calls that release the GIL.
+* the **control socket's server thread** calls :meth:`ViewFeed.snapshot` for a view's
+  ``snapshot`` request: it marks the demand and returns the latest encoding, already JSON
+  (:class:`robotctl.control.RawJSON`), so answering costs a copy, not an encoding.
 
 The encoding reads only the frame (cameras never write a frame after capturing it), the frozen
-policy snapshot (safe from any thread) and the record (frozen). It holds the GIL little: the
-colour conversion, resize and JPEG encoding are OpenCV calls that release it.
+policy snapshot (safe from any thread) and the record (frozen).
 """
 
 from __future__ import annotations
 
 import base64
+import contextlib
+import json
+import logging
 import math
+import os
+import sys
 import threading
 import time
 from typing import Any, NamedTuple
@@ -30,13 +38,22 @@ import cv2
 import numpy as np
 
 from drivers.base import Frame
+from robotctl.control import RawJSON
 from robotctl.learners.base import Policy
 from robotctl.loop import StepRecord
 from robotctl.vision import ColourClassifier
 
+log = logging.getLogger(__name__)
+
 MIN_PERIOD_S = 0.08
 """Fewest seconds between two encodings (at most 12.5 a second; a page polling every 0.1 s
-gets every poll a new frame)."""
+gets a new frame at every poll)."""
+WATCH_S = 2.0
+"""A view that has not asked for this long is gone: the feed stops encoding."""
+HOLDOFF_S = 0.005
+"""Seconds from a step's hand-over to its encoding (the learner thread's holdoff)."""
+NICE = 10
+"""Linux: how much nicer than the control thread the feed thread runs."""
 GRID = 21
 """Points per axis of the value grid over [-1, 1]^2."""
 QVGA = (320, 240)
@@ -77,48 +94,122 @@ class _Slot(NamedTuple):
 
 
 class ViewFeed:
-    """The latest step, handed over by the control thread and encoded on demand.
+    """The latest step, handed over by the control thread and encoded on the feed thread.
 
     Args:
         classifier: the run's colour classifier (tints the frame); None without a camera.
         min_period_s: fewest seconds between encodings.
         grid: points per axis of the value grid.
+        holdoff_s: seconds from a step's hand-over to its encoding.
+        nice: Linux: niceness added to the feed thread's, 0 to 19.
+
+    Use as a context manager, or :meth:`start` and :meth:`stop`; :meth:`encode` works without
+    the thread (tests).
     """
 
     def __init__(self, classifier: ColourClassifier | None, *,
-                 min_period_s: float = MIN_PERIOD_S, grid: int = GRID) -> None:
+                 min_period_s: float = MIN_PERIOD_S, grid: int = GRID,
+                 holdoff_s: float = HOLDOFF_S, nice: int = NICE) -> None:
         self.classifier = classifier
-        self.min_period_s = min_period_s
-        self.grid = grid
+        self.min_period_s, self.grid = min_period_s, grid
+        self.holdoff_s, self.nice = holdoff_s, nice
         self.colours = class_colours(classifier.names) if classifier is not None else {}
+        # per class-bit pattern: the BGR tint of its lowest class, and whether it is classified
+        codes = np.arange(256)
+        self._palette = np.zeros((256, 1, 3), np.uint8)  # cv2.LUT's shape for 3 channels
+        self._classified = np.zeros(256, np.uint8)
+        for i, rgb in reversed(list(enumerate(self.colours.values()))):
+            has = (codes >> i) & 1 == 1
+            self._palette[has, 0] = rgb[::-1]
+            self._classified[has] = 255
         axis = np.linspace(-1.0, 1.0, grid)
         left, right = np.meshgrid(axis, axis)  # row i: right wheel axis[i]; column j: left
         self._actions = np.column_stack([left.ravel(), right.ravel()])
         self._seq = 0
         self._slot: _Slot | None = None
-        self._lock = threading.Lock()
-        self._encoded: dict[str, Any] | None = None
-        self._encoded_seq = -1
-        self._encoded_at = -math.inf
-        self.encodings = 0  # how many times a step was encoded (for tests and the bench)
+        self._watched = False  # a view asked within WATCH_S (read by the control thread)
+        self._asked_at = -math.inf
+        self._wake = threading.Event()
+        self._stopping = threading.Event()
+        self._encoded: RawJSON | None = None
+        self.encoded_seq = -1
+        self.encodings = 0  # how many steps were encoded (for tests and the bench)
+        self._thread = threading.Thread(target=self._run, name="view-feed", daemon=True)
 
     # -- the control thread ---------------------------------------------------------------------
     def offer(self, record: StepRecord, frame: Frame | None, policy: Policy) -> None:
-        """Hand over the latest step (control thread): one reference assignment, never waits."""
+        """Hand over the latest step (control thread): a reference assignment, never waits."""
         self._seq += 1
         self._slot = _Slot(self._seq, record, frame, policy)
+        if self._watched:
+            self._wake.set()
 
-    # -- the reading side -----------------------------------------------------------------------
-    def snapshot(self) -> dict[str, Any] | None:
-        """The latest step encoded (see the module docstring); None before the first step."""
-        with self._lock:
-            slot, now = self._slot, time.monotonic()
-            if (slot is not None and slot.seq != self._encoded_seq
-                    and now - self._encoded_at >= self.min_period_s):
-                self._encoded = self.encode(slot)
-                self._encoded_seq, self._encoded_at = slot.seq, now
-                self.encodings += 1
-            return self._encoded
+    # -- the server thread ----------------------------------------------------------------------
+    def snapshot(self) -> RawJSON | None:
+        """The latest encoded step as JSON (None before the first); marks a view as watching.
+
+        A view that starts watching gets the step handed over last encoded at once."""
+        self._asked_at = time.monotonic()
+        if not self._watched:
+            self._watched = True
+            self._wake.set()
+        return self._encoded
+
+    # -- the feed thread ------------------------------------------------------------------------
+    def start(self) -> ViewFeed:
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop the feed thread; idempotent."""
+        self._stopping.set()
+        self._wake.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                log.warning("the view feed thread did not stop within %g s", timeout_s)
+
+    def __enter__(self) -> ViewFeed:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _run(self) -> None:
+        if self.nice and sys.platform.startswith("linux"):
+            with contextlib.suppress(OSError):  # Linux keeps a niceness per thread
+                tid = threading.get_native_id()
+                os.setpriority(os.PRIO_PROCESS, tid,
+                               os.getpriority(os.PRIO_PROCESS, tid) + self.nice)
+        last = -math.inf
+        while not self._stopping.is_set():
+            self._wake.wait(WATCH_S)
+            self._wake.clear()
+            if self._stopping.is_set():
+                return
+            if time.monotonic() - self._asked_at > WATCH_S:
+                self._watched = False  # nobody looks: offer() stops waking us
+                continue
+            wait = max(self.holdoff_s, last + self.min_period_s - time.monotonic())
+            if self._stopping.wait(wait):
+                return
+            slot = self._slot
+            if slot is None or slot.seq == self.encoded_seq:
+                continue
+            last = time.monotonic()
+            try:
+                self.publish(slot)
+            except Exception:  # a view must never take the robot down: log, go on
+                log.exception("the view feed could not encode step %d", slot.seq)
+
+    def publish(self, slot: _Slot | None = None) -> None:
+        """Encode ``slot`` (default the latest) as the answer to the next snapshot."""
+        slot = slot if slot is not None else self._slot
+        if slot is None:
+            return
+        self._encoded = RawJSON(json.dumps(self.encode(slot), allow_nan=False))
+        self.encoded_seq = slot.seq
+        self.encodings += 1
 
     def encode(self, slot: _Slot) -> dict[str, Any]:
         """One step as the ``view`` field of a snapshot answer (see robotctl/control.py)."""
@@ -140,18 +231,21 @@ class ViewFeed:
         return view
 
     def _image(self, frame: Frame) -> dict[str, Any]:
+        """The frame as JPEG, classified pixels tinted: OpenCV calls on whole images (they
+        release the GIL) and two table look-ups at chroma resolution."""
         data = frame.data
         h, w = data.shape[0] * 2 // 3, data.shape[1]
         bgr = cv2.cvtColor(data, cv2.COLOR_YUV2BGR_I420)
         if self.classifier is not None:
             bits = self.classifier.classify(data)
-            full = cv2.resize(bits, (w, h), interpolation=cv2.INTER_NEAREST)
-            for i, name in enumerate(self.classifier.names):
-                mask = (full & (1 << i)) != 0
-                if mask.any():
-                    rgb = self.colours[name]
-                    colour = np.array(rgb[::-1], dtype=np.float32)
-                    bgr[mask] = ((1 - TINT) * bgr[mask] + TINT * colour).astype(np.uint8)
+            if bits.any():
+                size = (w, h)
+                overlay = cv2.LUT(cv2.merge((bits, bits, bits)), self._palette)
+                overlay = cv2.resize(overlay, size, interpolation=cv2.INTER_NEAREST)
+                mask = cv2.resize(cv2.LUT(bits, self._classified), size,
+                                  interpolation=cv2.INTER_NEAREST)
+                tinted = cv2.addWeighted(bgr, 1.0 - TINT, overlay, TINT, 0.0)
+                cv2.copyTo(tinted, mask, bgr)
         if w > QVGA[0]:
             size = (QVGA[0], max(2, round(h * QVGA[0] / w)))
             bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
@@ -181,6 +275,8 @@ class ViewFeed:
             best = u[int(np.argmax(wq)), :2]
         elif np.isfinite(q).any() and np.nanmax(q) > np.nanmin(q):
             best = self._actions[int(np.nanargmax(q))]
-        return {"n": self.grid, "lo": -1.0, "hi": 1.0, "q": [_finite(v) for v in q],
+        q = np.round(q, 4)
+        grid = q.tolist() if np.isfinite(q).all() else [_finite(v) for v in q]
+        return {"n": self.grid, "lo": -1.0, "hi": 1.0, "q": grid,
                 "greedy": None if best is None else [_finite(x, 3) for x in best],
                 "wires": wire_rows}

@@ -79,9 +79,16 @@ class LiveRun:
             if self.on_step not in run.controller.hooks:
                 run.controller.hooks.append(self.on_step)
             if self.feed is None or self.feed.classifier is not run.env.classifier:
-                self.feed = ViewFeed(run.env.classifier)
+                if self.feed is not None:
+                    self.feed.stop()
+                self.feed = ViewFeed(run.env.classifier).start()
             self._results = run.results
         self._run = run
+
+    def close(self) -> None:
+        """Stop the view feed's thread; idempotent."""
+        if self.feed is not None:
+            self.feed.stop()
 
     # -- the control socket's side (server thread) --------------------------------------------
     def handle(self, command: str, request: dict[str, Any] | None = None) -> dict[str, Any]:

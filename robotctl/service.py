@@ -100,6 +100,7 @@ class Daemon(LiveRun):
                 return 0
             finally:
                 self.notifier.stopping()
+                self.close()
 
     def _serve(self) -> int:
         wait = self.config.daemon.reconnect_min_s

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import base64
+import json
+import time
 
 import cv2
 import numpy as np
@@ -37,7 +39,8 @@ def test_a_snapshot_tints_the_classified_pixels_and_carries_the_centroid_and_q_g
     feed = ViewFeed(clf)
     assert feed.snapshot() is None  # nothing offered yet
     feed.offer(record([0.4, 0.6], detections=where), frame, policy)
-    view = feed.snapshot()
+    feed.publish()
+    view = json.loads(feed.snapshot())
     assert view["seq"] == 1 and view["episode"] == 1 and view["step"] == 3
     assert view["random"] is True and view["action"] == [0.2, -0.4]
     assert view["centroids"]["red"] == [round(where["red"][0], 2), round(where["red"][1], 2)]
@@ -66,20 +69,40 @@ def test_a_snapshot_tints_the_classified_pixels_and_carries_the_centroid_and_q_g
     assert abs(value["q"][17 * 21 + 5] - expect) < 1e-3
 
 
-def test_encoding_is_bounded_and_only_on_demand():
+def wait(predicate, timeout_s=5.0):
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+
+
+def test_the_feed_thread_encodes_only_while_a_view_asks_and_at_a_bounded_rate(monkeypatch):
     frame, clf = sim_frame()
     policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
-    feed = ViewFeed(clf, min_period_s=60.0)
-    for i in range(500):  # the control thread: no encoding however many steps
-        feed.offer(record([0.4, 0.6], step=i), frame, policy)
-    assert feed.encodings == 0
-    first = feed.snapshot()
-    feed.offer(record([0.4, 0.6], step=999), frame, policy)
-    again = feed.snapshot()  # within the period: the same encoding again
-    assert feed.encodings == 1 and again is first and first["seq"] == 500
-    feed.min_period_s = 0.0
-    assert feed.snapshot()["seq"] == 501 and feed.encodings == 2
-    assert feed.snapshot()["seq"] == 501 and feed.encodings == 2  # nothing new: no work
+    monkeypatch.setattr("robotctl.feed.WATCH_S", 0.3)
+    with ViewFeed(clf, min_period_s=0.1) as feed:
+        for i in range(200):  # the control thread, nobody watching: no encoding at all
+            feed.offer(record([0.4, 0.6], step=i), frame, policy)
+        time.sleep(0.2)
+        assert feed.encodings == 0 and feed.snapshot() is None
+        wait(lambda: feed.encodings == 1)  # the first ask wakes the feed: the latest step
+        assert json.loads(feed.snapshot())["seq"] == 200
+        # a view polling while the robot steps every 2 ms: at most one encoding per 0.1 s
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.0:
+            feed.offer(record([0.4, 0.6]), frame, policy)
+            feed.snapshot()
+            time.sleep(0.002)
+        assert 5 <= feed.encodings - 1 <= 11, feed.encodings
+        view = json.loads(feed.snapshot())
+        assert view["seq"] > 200 and view["seq"] == feed.encoded_seq
+        # the view goes away: after WATCH_S the feed stops encoding
+        time.sleep(0.5)
+        done = feed.encodings
+        for _ in range(100):
+            feed.offer(record([0.4, 0.6]), frame, policy)
+            time.sleep(0.003)
+        assert feed.encodings - done <= 1
 
 
 def test_the_random_policy_is_not_asked_for_a_greedy_action_from_the_server_thread():
@@ -89,6 +112,7 @@ def test_the_random_policy_is_not_asked_for_a_greedy_action_from_the_server_thre
     before = learner.rng.bit_generator.state
     feed = ViewFeed(clf, min_period_s=0.0)
     feed.offer(record([0.4, 0.6]), frame, policy)
-    value = feed.snapshot()["value"]
+    feed.publish()
+    value = json.loads(feed.snapshot())["value"]
     assert learner.rng.bit_generator.state == before  # the control thread's stream untouched
     assert value["greedy"] is None and value["wires"] is None  # it values every action alike

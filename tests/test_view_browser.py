@@ -48,13 +48,15 @@ def test_the_page_shows_the_robot_and_its_buttons_act_through_the_daemon(tmp_pat
         d.wait_for("the first reset prompt", lambda: d.status().get("waiting_reset"), 30)
         with ViewProcess(d.socket, log=tmp_path / "view.log") as view:
             assert view.url.startswith("http://127.0.0.1:")
-            asyncio.run(_drive(d, view, tmp_path, capsys))
+            fps = asyncio.run(_drive(d, view, tmp_path, capsys))
         d.terminate()
         assert d.proc.returncode == 0, d.stderr()
-    print(f"browser test: {time.monotonic() - t0:.1f} s")
+    with capsys.disabled():
+        print(f"\nbrowser test: page drew {fps:.1f} frames/s; {time.monotonic() - t0:.1f} s; "
+              f"screenshot {tmp_path / 'view.png'}")
 
 
-async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> None:
+async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> float:
     async with Chromium(tmp_path / "chromium") as page:
         await page.navigate(view.url)
         # -- the reset prompt appears, and its button answers it ----------------------------
@@ -83,7 +85,6 @@ async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> None:
         second, drawn1 = await page.js(digest)
         assert first != second, "the camera image did not change in 2 s"
         fps = (drawn1 - drawn0) / 2.0
-        print(f"frames drawn: {fps:.1f} per second")
         assert fps >= 3, f"only {fps:.1f} frames per second drawn"
 
         # -- pause: robotctl ctl status says paused -----------------------------------------
@@ -139,3 +140,4 @@ async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> None:
             "daemon: connected")
         errors = [c for c in page.console if "Error" in c or "error" in c]
         assert not errors, errors
+    return fps

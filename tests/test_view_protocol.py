@@ -32,6 +32,8 @@ def test_snapshot_and_episodes_on_a_running_daemon(tmp_path):
     with Daemon(tmp_path, FAST) as d:
         d.wait_ready()
         d.wait_for("two episodes", lambda: len(d.episodes()) >= 2, 60)
+        assert d.ctl("snapshot")["view"] is None  # nobody asked before: nothing encoded yet
+        d.wait_for("a view", lambda: d.ctl("snapshot")["view"] is not None, 10)
         snap = d.ctl("snapshot")
         assert snap["ok"] and snap["state"] == "running" and snap["link"] == "connected"
         view = snap["view"]

@@ -102,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         live = None
         if args.view:
             live = LiveRun(config.loop)
+            stack.callback(live.close)
             path = args.socket or out / "robotctl.sock"
             if args.socket is None:
                 out.mkdir(parents=True, exist_ok=True)

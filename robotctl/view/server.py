@@ -106,6 +106,10 @@ class DaemonLink:
         A connection that broke since the last request (the daemon restarted) is reopened
         once before giving up.
         """
+        return json.loads(await self.ask_raw(command, **fields))
+
+    async def ask_raw(self, command: str, **fields: Any) -> bytes:
+        """:meth:`ask`, the answer as the JSON line the daemon sent (checked to be JSON)."""
         line = encode_request(command, **fields)
         async with self._lock:
             try:
@@ -115,7 +119,7 @@ class DaemonLink:
                     raise
             return await self._ask(command, line)
 
-    async def _ask(self, command: str, line: bytes) -> dict[str, Any]:
+    async def _ask(self, command: str, line: bytes) -> bytes:
         try:
             self._reused = self._writer is not None
             if self._writer is None:
@@ -128,7 +132,9 @@ class DaemonLink:
             data = await asyncio.wait_for(self._reader.readline(), self.timeout_s)
             if not data.endswith(b"\n"):
                 raise ControlError(f"{self.path}: the daemon closed the connection")
-            return json.loads(data)
+            if not data.startswith(b"{"):
+                raise ValueError(f"answer is not a JSON object: {data[:80]!r}")
+            return data.rstrip(b"\n")
         except ControlError:
             await self.close()
             raise
@@ -168,7 +174,7 @@ class ViewServer:
         self.token = token
         self.allowed_hosts = allowed_hosts if allowed_hosts is not None else LOOPBACK_NAMES
         self.files = {path: (_static(name), kind) for path, (name, kind) in STATIC.items()}
-        self._latest: dict[str, Any] | None = None
+        self._latest: bytes | None = None
         self._fetched_at = -math.inf
         self._fetch = asyncio.Lock()
         self.app = web.Application(middlewares=[self._guard])
@@ -241,19 +247,21 @@ class ViewServer:
         body, kind = self.files[request.path]
         return web.Response(body=body, content_type=kind, charset="utf-8")
 
-    async def snapshot(self) -> dict[str, Any]:
-        """The daemon's latest snapshot, fetched at most every SNAPSHOT_PERIOD_S."""
+    async def snapshot(self) -> bytes:
+        """The daemon's latest snapshot wrapped for the page (JSON bytes), fetched at most every
+        SNAPSHOT_PERIOD_S; the daemon's answer is passed on as it came, not parsed again."""
         async with self._fetch:
             if time.monotonic() - self._fetched_at >= SNAPSHOT_PERIOD_S or self._latest is None:
                 try:
-                    self._latest = {"link": "connected", "daemon": await self.link.ask("snapshot")}
+                    raw = await self.link.ask_raw("snapshot")
+                    self._latest = b'{"link": "connected", "daemon": ' + raw + b"}"
                 except ControlError as e:
-                    self._latest = {"link": "unreachable", "error": str(e)}
+                    self._latest = json.dumps({"link": "unreachable", "error": str(e)}).encode()
                 self._fetched_at = time.monotonic()
             return self._latest
 
     async def _snapshot(self, request: web.Request) -> web.Response:
-        return web.json_response(await self.snapshot())
+        return web.Response(body=await self.snapshot(), content_type="application/json")
 
     async def _episodes(self, request: web.Request) -> web.Response:
         try:

@@ -22,21 +22,28 @@
   const fmt = (x, digits = 3) => (x === null || x === undefined ? "-" : Number(x).toFixed(digits));
   const vec = (v, digits = 2) => (v ? "(" + v.map((x) => fmt(x, digits)).join(", ") + ")" : "-");
 
+  // write the DOM only when something changed: every write costs the browser a layout
+  function setText(el, text) {
+    if (el.textContent !== text) el.textContent = text;
+  }
+  function setClass(el, name) {
+    if (el.className !== name) el.className = name;
+  }
   function setBadge(el, text, kind) {
-    el.textContent = text;
-    el.className = "badge" + (kind ? " " + kind : "");
+    setText(el, text);
+    setClass(el, "badge" + (kind ? " " + kind : ""));
   }
 
   // viridis, 9 anchors interpolated
   const VIRIDIS = [[68, 1, 84], [71, 44, 122], [59, 81, 139], [44, 113, 142], [33, 144, 141],
     [39, 173, 129], [92, 200, 99], [170, 220, 50], [253, 231, 37]];
-  function viridis(t) {
+  function viridisRGB(t) {
     t = Math.min(1, Math.max(0, t)) * (VIRIDIS.length - 1);
     const i = Math.min(VIRIDIS.length - 2, Math.floor(t));
     const f = t - i;
-    const c = VIRIDIS[i].map((a, k) => Math.round(a + f * (VIRIDIS[i + 1][k] - a)));
-    return `rgb(${c[0]},${c[1]},${c[2]})`;
+    return VIRIDIS[i].map((a, k) => Math.round(a + f * (VIRIDIS[i + 1][k] - a)));
   }
+  let heat = null;  // the value grid's own small canvas
 
   // ---- the camera --------------------------------------------------------------------------
   function drawCamera(v, img) {
@@ -144,16 +151,28 @@
     const lo = Math.min(...finite);
     const hi = Math.max(...finite);
     const span = hi - lo || 1;
-    const cell = size / n;
     const toX = (a) => left + ((a - val.lo) / (val.hi - val.lo)) * size;
     const toY = (a) => top + size - ((a - val.lo) / (val.hi - val.lo)) * size;
-    for (let i = 0; i < n; i++) {        // row i: right wheel, bottom to top
+    // the grid as an n x n image scaled up (one drawImage, not n * n rectangles)
+    if (!heat || heat.width !== n) {
+      heat = document.createElement("canvas");
+      heat.width = n;
+      heat.height = n;
+    }
+    const hctx = heat.getContext("2d");
+    const pixels = hctx.createImageData(n, n);
+    for (let i = 0; i < n; i++) {        // row i: right wheel, drawn bottom to top
       for (let j = 0; j < n; j++) {      // column j: left wheel
         const x = q[i * n + j];
-        ctx.fillStyle = x === null ? "#999" : viridis((x - lo) / span);
-        ctx.fillRect(left + j * cell, top + size - (i + 1) * cell, Math.ceil(cell), Math.ceil(cell));
+        const c = x === null ? [153, 153, 153] : viridisRGB((x - lo) / span);
+        const k = 4 * ((n - 1 - i) * n + j);
+        pixels.data[k] = c[0]; pixels.data[k + 1] = c[1]; pixels.data[k + 2] = c[2];
+        pixels.data[k + 3] = 255;
       }
     }
+    hctx.putImageData(pixels, 0, 0);
+    ctx.imageSmoothingEnabled = false;
+    ctx.drawImage(heat, left, top, size, size);
     ctx.strokeStyle = "#1d232b";
     ctx.lineWidth = 1;
     ctx.strokeRect(left, top, size, size);
@@ -173,12 +192,12 @@
     ctx.textAlign = "center";
     ctx.fillText("right wheel", 0, 0);
     ctx.restore();
-    // colour bar
+    // colour bar: one gradient
     const bx = left + size + 16;
-    for (let k = 0; k < size; k++) {
-      ctx.fillStyle = viridis(1 - k / size);
-      ctx.fillRect(bx, top + k, 14, 1);
-    }
+    const bar = ctx.createLinearGradient(0, top + size, 0, top);
+    VIRIDIS.forEach((c, k) => bar.addColorStop(k / (VIRIDIS.length - 1), `rgb(${c[0]},${c[1]},${c[2]})`));
+    ctx.fillStyle = bar;
+    ctx.fillRect(bx, top, 14, size);
     ctx.strokeRect(bx, top, 14, size);
     ctx.textAlign = "left";
     ctx.fillStyle = "#1d232b";
@@ -302,38 +321,38 @@
     view.link = data.link;
     if (data.link !== "connected") {
       setBadge($("daemon-link"), "daemon unreachable", "bad");
-      $("daemon-link").title = data.error || "";
+      if ($("daemon-link").title !== (data.error || "")) $("daemon-link").title = data.error || "";
       return;
     }
     const d = data.daemon;
     setBadge($("daemon-link"), "daemon: connected", "ok");
-    $("daemon-link").title = "";
+    if ($("daemon-link").title) $("daemon-link").title = "";
     const robot = d.link || "?";
     setBadge($("robot-link"), "robot link: " + (d.state === "reconnecting" ? "reconnecting" : robot),
       robot === "connected" ? "ok" : "warn");
     setBadge($("run-state"), "state: " + (d.state || "?"),
       d.state === "running" ? "ok" : d.state === "paused" || d.waiting_reset ? "warn" : "");
-    $("n-episode").textContent = d.episode !== undefined ? String(d.episode + 1) : "-";
-    $("n-step").textContent = d.step !== undefined ? String(d.step + 1) : "-";
-    $("n-drop").textContent = d.drop_rate !== undefined ? (100 * d.drop_rate).toFixed(1) + " %" : "-";
-    $("n-p99").textContent = d.loop_p99_ms !== null && d.loop_p99_ms !== undefined ? fmt(d.loop_p99_ms, 2) + " ms" : "-";
-    $("n-fps").textContent = view.fps.toFixed(1) + " / s";
+    setText($("n-episode"), d.episode !== undefined ? String(d.episode + 1) : "-");
+    setText($("n-step"), d.step !== undefined ? String(d.step + 1) : "-");
+    setText($("n-drop"), d.drop_rate !== undefined ? (100 * d.drop_rate).toFixed(1) + " %" : "-");
+    setText($("n-p99"), d.loop_p99_ms !== null && d.loop_p99_ms !== undefined ? fmt(d.loop_p99_ms, 2) + " ms" : "-");
+    setText($("n-fps"), view.fps.toFixed(1) + " / s");
     const banner = $("reset");
     if (d.waiting_reset) {
-      $("reset-prompt").textContent = d.waiting_reset;
-      banner.hidden = false;
-    } else {
+      setText($("reset-prompt"), d.waiting_reset);
+      if (banner.hidden) banner.hidden = false;
+    } else if (!banner.hidden) {
       banner.hidden = true;
     }
-    $("btn-reset").disabled = !d.waiting_reset;
+    if ($("btn-reset").disabled !== !d.waiting_reset) $("btn-reset").disabled = !d.waiting_reset;
     const v = d.view;
     if (!v) return;
-    $("n-state").textContent = vec(v.state, 3);
-    $("n-action").textContent = vec(v.action, 2);
+    setText($("n-state"), vec(v.state, 3));
+    setText($("n-action"), vec(v.action, 2));
     const ex = $("n-explore");
-    ex.textContent = (v.random ? "random" : "greedy") + ` (p random ${fmt(v.explore_p, 2)})`;
-    ex.className = v.random ? "random" : "greedy";
-    $("n-distance").textContent = fmt(v.distance, 3);
+    setText(ex, (v.random ? "random" : "greedy") + ` (p random ${fmt(v.explore_p, 2)})`);
+    setClass(ex, v.random ? "random" : "greedy");
+    setText($("n-distance"), fmt(v.distance, 3));
     if (view.valueSeq !== v.seq) {
       view.valueSeq = v.seq;
       drawValue(v);
@@ -360,8 +379,10 @@
       const a = await r.json();
       if (a.ok) {
         if (a.total < view.episodes.length) view.episodes = [];  // another run
-        view.episodes = view.episodes.concat(a.episodes);
-        drawCurve();
+        if (a.episodes.length || !view.episodes.length) {
+          view.episodes = view.episodes.concat(a.episodes);
+          drawCurve();
+        }
       }
     } catch (e) {
       // shown by the snapshot's link badge
