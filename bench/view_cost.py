@@ -11,6 +11,13 @@ same daemon without a page. Chromium runs on the same two cores as the daemon he
 robot's viewer on a laptop would not.
 
     python -m bench.view_cost [--quick] [--screenshot docs/view.png] [--json FILE]
+
+``--daemon-side`` measures the daemon's own share of the cost more finely: the same run in this
+process (``build``, the daemon's :class:`~robotctl.live.LiveRun` and control server), a client in
+another process asking for a snapshot 10 times a second during every other block of
+``--block-s`` (6 s by default here), and every control step's loop latency kept with its block
+(but for the first 0.3 s of a block, and the feed's ``WATCH_S`` after the client stops asking),
+so that short blocks alternate with the machine's background load.
 """
 
 from __future__ import annotations
@@ -98,6 +105,81 @@ async def with_poller(url: str, seconds: float) -> float:
     return len(seqs) / seconds
 
 
+CLIENT = """
+import os, sys, time
+from robotctl.control import request
+sock, flag = sys.argv[1], sys.argv[2]
+while os.path.exists(sock):
+    t = time.monotonic()
+    if os.path.exists(flag):
+        try:
+            request(sock, "snapshot")
+        except Exception:
+            pass
+    time.sleep(max(0.0, 0.1 - (time.monotonic() - t)))
+"""
+
+
+def daemon_side(seconds: float, block_s: float, action_s: float) -> dict:
+    """See the module docstring; the loop latency p50/p99 of the steps without and with."""
+    import tomllib
+
+    import numpy as np
+
+    from robotctl.build import build
+    from robotctl.config import RunConfig, from_mapping
+    from robotctl.control import ControlServer
+    from robotctl.feed import WATCH_S
+    from robotctl.live import LiveRun
+
+    config = from_mapping(RunConfig, tomllib.loads(CONFIG.format(action=action_s)), "bench")
+    samples: dict[bool, list[float]] = {False: [], True: []}
+    with tempfile.TemporaryDirectory(prefix="view-cost-") as tmp:
+        sock, flag = Path(tmp) / "ctl.sock", Path(tmp) / "watching"
+        live = LiveRun(config.loop)
+        state = {"on": False, "next": time.monotonic() + 5.0, "skip_until": 0.0,
+                 "end": time.monotonic() + 5.0 + seconds}
+
+        def hook(r) -> None:
+            now = time.monotonic()
+            if now >= state["end"]:
+                raise KeyboardInterrupt("done")
+            if now >= state["next"]:
+                state["on"] = not state["on"]
+                if state["on"]:
+                    flag.touch()
+                else:
+                    flag.unlink(missing_ok=True)
+                # not counted: the client's first ask, and the feed's WATCH_S after its last
+                state["next"] = now + block_s
+                state["skip_until"] = now + (0.3 if state["on"] else WATCH_S + 0.3)
+            elif now >= state["skip_until"]:
+                loop_ms = 1000 * (sum(r.timings.values()) - action_s)
+                samples[state["on"]].append(loop_ms)
+
+        with ControlServer(sock, mode=0o660, handle=live.handle), \
+                build(config, source="bench") as run:
+            live.attach(run)
+            run.controller.hooks.append(hook)
+            client = subprocess.Popen([sys.executable, "-c", CLIENT, str(sock), str(flag)],
+                                      env={**os.environ, "PYTHONPATH": str(REPO)})
+            try:
+                run.execute()
+            except KeyboardInterrupt:
+                pass
+            finally:
+                live.close()
+        client.wait(10)
+        encodings = live.feed.encodings
+    out = {}
+    for on, label in ((False, "without"), (True, "with")):
+        x = np.array(samples[on])
+        out[label] = {"steps": len(x), "p50_ms": float(np.percentile(x, 50)),
+                      "p99_ms": float(np.percentile(x, 99))}
+    out["encodings"] = encodings
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="2 blocks of each kind, 30 s each")
@@ -111,7 +193,24 @@ def main() -> None:
     p.add_argument("--client", choices=("chromium", "http"), default="chromium",
                    help="what watches: the page in headless chromium (default), or a plain "
                    "HTTP client polling like the page (the daemon's side of the cost alone)")
+    p.add_argument("--daemon-side", action="store_true",
+                   help="the daemon's share only, in this process, in short blocks (see above)")
+    p.add_argument("--seconds", type=float, default=240.0,
+                   help="--daemon-side: seconds in all (default 240)")
     args = p.parse_args()
+    if args.daemon_side:
+        block = args.block_s if "--block-s" in sys.argv else 6.0
+        r = daemon_side(args.seconds, block, args.action_time_s)
+        a, b = r["without"], r["with"]
+        print(f"daemon side, {args.seconds:g} s in blocks of {block:g} s, actions "
+              f"{1e3 * args.action_time_s:g} ms, {r['encodings']} encodings:")
+        print(f"  without a view  loop p50 {a['p50_ms']:.2f} ms  p99 {a['p99_ms']:.2f} ms  "
+              f"({a['steps']} steps)")
+        print(f"  with a view     loop p50 {b['p50_ms']:.2f} ms  p99 {b['p99_ms']:.2f} ms  "
+              f"({b['steps']} steps)  p99 {100 * (b['p99_ms'] / a['p99_ms'] - 1):+.1f}%")
+        if args.json is not None:
+            args.json.write_text(json.dumps(r, indent=2))
+        return
     if args.quick:
         args.blocks, args.block_s = 2, 30.0
     if chromium_path() is None:

@@ -22,22 +22,23 @@ What ``robotctl view`` asks (read-only; nothing here moves the robot)::
                  "colours": {"red": "#e53935"},
                  "centroids": {"red": [163.5, 118.0]},    (full-resolution pixels, or null)
                  "state": [0.51, 0.49], "action": [0.2, -0.1], "random": false,
-                 "explore_p": 0.5, "reward": -0.02, "distance": 0.02,
+                 "explore_p": 0.5, "distance": 0.02,
                  "value": {"n": 21, "lo": -1.0, "hi": 1.0, "q": [...n*n, row = right wheel...],
                            "greedy": [0.1, 0.3], "wires": [[l, r, q], ...] or null}}}
     -> {"command": "episodes", "since": 0}
     <- {"ok": true, "command": "episodes", "total": 13,
         "episodes": [{"index": 0, "steps": 100, "final_distance": 0.21, ...}, ...]}
 
-``view`` is null until the controller has stepped. Its ``frame`` is the latest camera frame the
+``view`` is the latest decision, null until there is one: ``frame`` is a camera frame the
 controller sensed, at most QVGA, with the pixels the colour classifier assigned to a colour
-tinted in that colour; ``state``, ``centroids`` and ``value`` (Q over a ``n x n`` grid of the
-action square, at that state) belong to that frame, ``action`` is the one executed before it
-was sensed (``random``: exploratory, else greedy). The control thread only hands a reference
-over per step; the view feed's thread encodes steps while a client keeps asking (it stops
-:data:`robotctl.feed.WATCH_S` after the last ask), at most once per
-:data:`robotctl.feed.MIN_PERIOD_S`: a faster client gets the same ``seq`` again, and the first
-ask after a pause in asking may get ``view`` null.
+tinted in that colour; ``centroids`` (full-resolution pixels) and ``distance`` were measured in
+it, ``state`` made of it; ``action`` is what the controller then did (``random``: an
+exploratory action, else the greedy one) and ``value`` is Q over an ``n x n`` grid of the
+action square at that state, by the policy that chose (with its wires and greedy action).
+The control thread only hands a reference over per step; the view feed's thread encodes
+decisions while a client keeps asking (it stops :data:`robotctl.feed.WATCH_S` after the last
+ask), at most once per :data:`robotctl.feed.MIN_PERIOD_S`: a faster client gets the same
+``seq`` again, and the first ask after a pause in asking may get ``view`` null.
 ``episodes`` answers at most :data:`EPISODES_PER_ANSWER` rows from index ``since``.
 
 The socket is created with the configured mode (no access for others); the server refuses to

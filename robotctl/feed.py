@@ -52,6 +52,8 @@ WATCH_S = 2.0
 """A view that has not asked for this long is gone: the feed stops encoding."""
 HOLDOFF_S = 0.005
 """Seconds from a step's hand-over to its encoding (the learner thread's holdoff)."""
+FRESH_WAIT_S = 0.25
+"""Longest the feed waits for a fresh hand-over once its period is over."""
 NICE = 10
 """Linux: how much nicer than the control thread the feed thread runs."""
 GRID = 21
@@ -86,10 +88,21 @@ def _point(p: tuple[float, float] | None) -> list[float] | None:
     return None if p is None else [round(float(p[0]), 2), round(float(p[1]), 2)]
 
 
-class _Slot(NamedTuple):
-    seq: int
-    record: StepRecord
+class _Sensed(NamedTuple):
+    """What a step sensed at its end: the frame and what the task measured in it."""
+
+    episode: int
+    step: int
     frame: Frame | None
+    info: dict
+
+
+class _Slot(NamedTuple):
+    """One decision: what was sensed, and the step that acted on it."""
+
+    seq: int
+    sensed: _Sensed
+    record: StepRecord
     policy: Policy
 
 
@@ -127,6 +140,7 @@ class ViewFeed:
         self._actions = np.column_stack([left.ravel(), right.ravel()])
         self._seq = 0
         self._slot: _Slot | None = None
+        self._sensed: _Sensed | None = None
         self._watched = False  # a view asked within WATCH_S (read by the control thread)
         self._asked_at = -math.inf
         self._wake = threading.Event()
@@ -138,9 +152,21 @@ class ViewFeed:
 
     # -- the control thread ---------------------------------------------------------------------
     def offer(self, record: StepRecord, frame: Frame | None, policy: Policy) -> None:
-        """Hand over the latest step (control thread): a reference assignment, never waits."""
+        """Hand over the latest step (control thread): reference assignments, never waits.
+
+        A decision pairs what a step sensed (``frame``, the record's detections) with the next
+        step, which acted on it: its state, its action, random or greedy, and the policy that
+        chose it (``record.policy``, else ``policy``). The first step of an episode acted on
+        the reset's sensing, which no hook sees: it makes no decision to show.
+        """
+        previous, self._sensed = self._sensed, _Sensed(record.episode, record.step, frame,
+                                                        record.info)
+        if (previous is None or previous.episode != record.episode
+                or previous.step != record.step - 1):
+            return
         self._seq += 1
-        self._slot = _Slot(self._seq, record, frame, policy)
+        chose = record.policy if record.policy is not None else policy
+        self._slot = _Slot(self._seq, previous, record, chose)
         if self._watched:
             self._wake.set()
 
@@ -182,16 +208,24 @@ class ViewFeed:
                 os.setpriority(os.PRIO_PROCESS, tid,
                                os.getpriority(os.PRIO_PROCESS, tid) + self.nice)
         last = -math.inf
-        while not self._stopping.is_set():
+        while True:
             self._wake.wait(WATCH_S)
-            self._wake.clear()
             if self._stopping.is_set():
                 return
+            self._wake.clear()
             if time.monotonic() - self._asked_at > WATCH_S:
                 self._watched = False  # nobody looks: offer() stops waking us
                 continue
-            wait = max(self.holdoff_s, last + self.min_period_s - time.monotonic())
-            if self._stopping.wait(wait):
+            early = last + self.min_period_s - time.monotonic()
+            if early > 0:
+                # too soon after the last encoding: wait out the period, then for the next
+                # hand-over, so that the holdoff below starts at a step (a paused or slow robot
+                # hands nothing over: then go on after FRESH_WAIT_S)
+                if self._stopping.wait(early):
+                    return
+                self._wake.clear()
+                self._wake.wait(FRESH_WAIT_S)
+            if self._stopping.wait(self.holdoff_s):
                 return
             slot = self._slot
             if slot is None or slot.seq == self.encoded_seq:
@@ -212,20 +246,21 @@ class ViewFeed:
         self.encodings += 1
 
     def encode(self, slot: _Slot) -> dict[str, Any]:
-        """One step as the ``view`` field of a snapshot answer (see robotctl/control.py)."""
-        r = slot.record
+        """One decision as the ``view`` field of a snapshot answer (robotctl/control.py): the
+        frame sensed, the state made of it, the action taken in it, Q at that state."""
+        r, sensed = slot.record, slot.sensed
         e = r.experience
-        state = np.asarray(e.next_state, dtype=float)
+        state = np.asarray(e.state, dtype=float)
+        info = sensed.info
         view: dict[str, Any] = {
             "seq": slot.seq, "episode": r.episode, "step": r.step,
             "state": [_finite(x) for x in state],
             "action": [_finite(x, 3) for x in e.action],
             "random": bool(r.explored), "explore_p": _finite(r.explore_p, 3),
-            "reward": _finite(e.reward), "distance": _finite(r.info.get("distance", math.nan)),
-            "done": bool(e.done), "outcome": r.info.get("outcome", ""),
-            "centroids": {k: _point(v) for k, v in r.info.get("detections", {}).items()},
+            "distance": _finite(info.get("distance", math.nan)),
+            "centroids": {k: _point(v) for k, v in info.get("detections", {}).items()},
             "colours": {k: "#{:02x}{:02x}{:02x}".format(*c) for k, c in self.colours.items()},
-            "frame": self._image(slot.frame) if slot.frame is not None else None,
+            "frame": self._image(sensed.frame) if sensed.frame is not None else None,
             "value": self._value(slot.policy, state) if len(e.action) == 2 else None,
         }
         return view

@@ -51,11 +51,14 @@ class LiveRun:
         loop: the run's step timing (the loop latency is a step's time beyond its action).
         notifier: systemd's notify socket (watchdog, STATUS=); a no-op one by default.
         reset_timeout_s: how long :meth:`wait_for_reset` waits for ``reset-done`` (0: for ever).
+        realtime: actions take their time on the wall clock (the daemon, ``--clock realtime``);
+            with the lockstep clock the loop latency leaves the action out altogether.
     """
 
     def __init__(self, loop: LoopConfig, *, notifier: Notifier | None = None,
-                 reset_timeout_s: float = 0.0) -> None:
+                 reset_timeout_s: float = 0.0, realtime: bool = True) -> None:
         self.loop = loop
+        self.realtime = realtime
         self.notifier = notifier if notifier is not None else Notifier(None)
         self.reset_timeout_s = reset_timeout_s
         interval = self.notifier.watchdog_interval_s()
@@ -135,8 +138,11 @@ class LiveRun:
     # -- the control thread -------------------------------------------------------------------
     def on_step(self, record: StepRecord) -> None:
         """After every step, on the control thread: watchdog, status, view feed, pause, stop."""
-        loop_ms = 1000 * (sum(record.timings.values()) - self.loop.action_time_s
-                          - self.loop.settle_time_s)
+        if self.realtime:
+            loop_ms = 1000 * (sum(record.timings.values()) - self.loop.action_time_s
+                              - self.loop.settle_time_s)
+        else:  # a simulated action takes no wall time to speak of: leave it out
+            loop_ms = 1000 * sum(t for stage, t in record.timings.items() if stage != "act")
         self._loop_ms.append(loop_ms)
         run = self._run
         if run is not None:

@@ -24,7 +24,7 @@ from robotctl import seeding
 from robotctl.env import RobotEnv
 from robotctl.errors import DriverError
 from robotctl.explore import Explorer
-from robotctl.learners.base import Experience
+from robotctl.learners.base import Experience, Policy
 from robotctl.learning import LearnerThread
 
 log = logging.getLogger(__name__)
@@ -46,6 +46,7 @@ class StepRecord:
         sensed_at: ``time.monotonic()`` when the next state was sensed.
         info: the env's info for the step (task metrics, outcome, the camera's ``detections``).
         explored: the action was a random one (False: the policy's greedy action).
+        policy: the policy snapshot that chose the action (a reference; frozen).
     """
 
     episode: int
@@ -57,6 +58,7 @@ class StepRecord:
     sensed_at: float
     info: dict
     explored: bool = False
+    policy: Policy | None = None
 
 
 StepHook = Callable[[StepRecord], None]
@@ -131,7 +133,8 @@ class Controller:
         done = info["terminal"]
         while not done:
             t0 = time.perf_counter()
-            action, p, explored = self.explorer.decide(self.learner.current(), state, rng)
+            policy = self.learner.current()
+            action, p, explored = self.explorer.decide(policy, state, rng)
             policy_s = time.perf_counter() - t0
             nxt, reward, terminated, truncated, info = self.env.step(action)
             t1 = time.perf_counter()
@@ -141,7 +144,7 @@ class Controller:
             tally.add(reward, p, info.get("distance", math.nan))
             self.steps += 1
             record = StepRecord(index, tally.steps - 1, experience, learned, p, timings,
-                                info["sensed_at"], info, explored)
+                                info["sensed_at"], info, explored, policy)
             for hook in self.hooks:
                 hook(record)
             if terminated:

@@ -19,9 +19,17 @@ from robotctl.vision import ColourClassifier
 
 
 def record(state, action=(0.2, -0.4), detections=None, explored=True, step=3) -> StepRecord:
-    e = Experience(np.array([0.5, 0.5]), np.array(action), -0.1, np.array(state), False)
+    """Step ``step`` of episode 1: in ``state`` it took ``action``; then it sensed
+    ``detections``."""
+    e = Experience(np.array(state), np.array(action), -0.1, np.array([0.5, 0.5]), False)
     info = {"distance": 0.1, "outcome": "", "detections": detections or {}}
     return StepRecord(1, step, e, True, 0.5, {}, 0.0, info, explored)
+
+
+def offer_decision(feed, frame, policy, state=(0.4, 0.6), detections=None, step=3, **kw):
+    """Step ``step - 1`` senses ``frame`` (and ``detections``), step ``step`` acts on it."""
+    feed.offer(record([0.3, 0.3], detections=detections, step=step - 1), frame, policy)
+    feed.offer(record(list(state), step=step, **kw), None, policy)
 
 
 def sim_frame():
@@ -38,10 +46,14 @@ def test_a_snapshot_tints_the_classified_pixels_and_carries_the_centroid_and_q_g
     policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
     feed = ViewFeed(clf)
     assert feed.snapshot() is None  # nothing offered yet
-    feed.offer(record([0.4, 0.6], detections=where), frame, policy)
+    feed.offer(record([0.4, 0.6], step=0), frame, policy)
+    feed.publish()
+    assert feed.snapshot() is None  # the first step acted on the reset's sensing: no decision
+    offer_decision(feed, frame, policy, detections=where)
     feed.publish()
     view = json.loads(feed.snapshot())
     assert view["seq"] == 1 and view["episode"] == 1 and view["step"] == 3
+    assert view["state"] == [0.4, 0.6]
     assert view["random"] is True and view["action"] == [0.2, -0.4]
     assert view["centroids"]["red"] == [round(where["red"][0], 2), round(where["red"][1], 2)]
     assert view["colours"] == {"red": "#e53935"}
@@ -81,7 +93,7 @@ def test_the_feed_thread_encodes_only_while_a_view_asks_and_at_a_bounded_rate(mo
     policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
     monkeypatch.setattr("robotctl.feed.WATCH_S", 0.3)
     with ViewFeed(clf, min_period_s=0.1) as feed:
-        for i in range(200):  # the control thread, nobody watching: no encoding at all
+        for i in range(201):  # the control thread, nobody watching: no encoding at all
             feed.offer(record([0.4, 0.6], step=i), frame, policy)
         time.sleep(0.2)
         assert feed.encodings == 0 and feed.snapshot() is None
@@ -90,7 +102,8 @@ def test_the_feed_thread_encodes_only_while_a_view_asks_and_at_a_bounded_rate(mo
         # a view polling while the robot steps every 2 ms: at most one encoding per 0.1 s
         t0 = time.monotonic()
         while time.monotonic() - t0 < 1.0:
-            feed.offer(record([0.4, 0.6]), frame, policy)
+            i += 1
+            feed.offer(record([0.4, 0.6], step=i), frame, policy)
             feed.snapshot()
             time.sleep(0.002)
         assert 5 <= feed.encodings - 1 <= 11, feed.encodings
@@ -100,7 +113,8 @@ def test_the_feed_thread_encodes_only_while_a_view_asks_and_at_a_bounded_rate(mo
         time.sleep(0.5)
         done = feed.encodings
         for _ in range(100):
-            feed.offer(record([0.4, 0.6]), frame, policy)
+            i += 1
+            feed.offer(record([0.4, 0.6], step=i), frame, policy)
             time.sleep(0.003)
         assert feed.encodings - done <= 1
 
@@ -111,7 +125,7 @@ def test_the_random_policy_is_not_asked_for_a_greedy_action_from_the_server_thre
     policy = learner.snapshot()
     before = learner.rng.bit_generator.state
     feed = ViewFeed(clf, min_period_s=0.0)
-    feed.offer(record([0.4, 0.6]), frame, policy)
+    offer_decision(feed, frame, policy)
     feed.publish()
     value = json.loads(feed.snapshot())["value"]
     assert learner.rng.bit_generator.state == before  # the control thread's stream untouched

@@ -40,6 +40,19 @@ def ctl_status(d: Daemon, capsys) -> dict:
     return json.loads(capsys.readouterr().out)
 
 
+def steady_snapshot(d: Daemon) -> dict:
+    """The paused daemon's view, once its feed has encoded the last decision."""
+    deadline = time.monotonic() + 10
+    last = request(d.socket, "snapshot")["view"]
+    while True:
+        time.sleep(0.5)
+        now = request(d.socket, "snapshot")["view"]
+        if now is not None and last is not None and now["seq"] == last["seq"]:
+            return now
+        assert time.monotonic() < deadline, "the view kept changing while paused"
+        last = now
+
+
 def test_the_page_shows_the_robot_and_its_buttons_act_through_the_daemon(tmp_path, capsys):
     require_browser()
     t0 = time.monotonic()
@@ -97,7 +110,7 @@ async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> float:
         assert status["state"] == "paused" and status["paused"] is True
 
         # -- the overlay marks the patch where the daemon says it is, for the same frame ------
-        snap = request(d.socket, "snapshot")["view"]
+        snap = steady_snapshot(d)
         drawn = await page.wait_js(
             f"(v => v && v.seq === {snap['seq']} && v)(window.robotctlView.lastDrawn)",
             what=f"frame {snap['seq']} drawn")

@@ -49,7 +49,7 @@ def test_snapshot_and_episodes_on_a_running_daemon(tmp_path):
 
         assert d.ctl("pause")["paused"]
         d.wait_for("paused", lambda: d.status()["state"] == "paused", 10)
-        time.sleep(0.2)
+        time.sleep(0.6)  # the feed encodes the last decision before the pause
         held = d.ctl("snapshot")["view"]
         time.sleep(0.2)
         assert d.ctl("snapshot")["view"]["seq"] == held["seq"]  # no step, no new frame

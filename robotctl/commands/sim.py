@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as stack:
         live = None
         if args.view:
-            live = LiveRun(config.loop)
+            live = LiveRun(config.loop, realtime=config.run.clock == "realtime")
             stack.callback(live.close)
             path = args.socket or out / "robotctl.sock"
             if args.socket is None:

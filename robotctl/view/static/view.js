@@ -5,7 +5,7 @@
 "use strict";
 
 (() => {
-  const POLL_MS = 100;      // snapshots: at most 10 a second (the daemon encodes no faster)
+  const POLL_MS = 90;       // snapshots: about 10 a second (the daemon encodes at most 12.5)
   const EPISODES_MS = 2000; // the learning curve
   const MARK = "#00e5ff";   // centroid markers (a colour no classifier class uses by default)
 
@@ -53,6 +53,7 @@
     const sx = canvas.width / sw;
     const sy = canvas.height / sh;
     ctx.imageSmoothingEnabled = false;
+    ctx.textAlign = "left";
     ctx.drawImage(img, 0, 0, canvas.width, canvas.height);
     // the image centre (what the centre task steers the patch to)
     const cx = canvas.width / 2;
@@ -350,7 +351,8 @@
     setText($("n-state"), vec(v.state, 3));
     setText($("n-action"), vec(v.action, 2));
     const ex = $("n-explore");
-    setText(ex, (v.random ? "random" : "greedy") + ` (p random ${fmt(v.explore_p, 2)})`);
+    setText(ex, v.random ? "random" : "greedy");
+    setText($("n-p"), fmt(v.explore_p, 2));
     setClass(ex, v.random ? "random" : "greedy");
     setText($("n-distance"), fmt(v.distance, 3));
     if (view.valueSeq !== v.seq) {
@@ -440,6 +442,17 @@
   $("btn-resume").addEventListener("click", () => act("resume"));
   $("btn-reset").addEventListener("click", () => act("reset-done"));
   $("btn-stop").addEventListener("click", stop);
+  (() => {
+    const c = $("camera");
+    const ctx = c.getContext("2d");
+    ctx.save();
+    ctx.fillStyle = "#aeb8c4";
+    ctx.font = "16px sans-serif";
+    ctx.textAlign = "center";
+    ctx.fillText("no frame yet: the camera shows once the robot has taken a step", c.width / 2,
+      c.height / 2);
+    ctx.restore();
+  })();
   drawCurve();
   poll();
   pollEpisodes();
