@@ -73,18 +73,22 @@ def start_daemon(root: Path, action_s: float) -> tuple[subprocess.Popen, Path]:
         time.sleep(0.2)
 
 
-async def with_page(url: str, root: Path, seconds: float, shot: Path | None) -> float:
-    """Keep the page open for ``seconds``; the frames it drew per second over them."""
-    async with Chromium(root / "chromium") as page:
+async def with_page(url: str, sock: Path, root: Path, seconds: float, shot: Path | None,
+                    nice: int = 0) -> tuple[float, dict]:
+    """Keep the page open for ``seconds``; the frames it drew per second over them, and the
+    daemon's status at the end, read while the page is still open (chromium's start, a burst
+    of a few seconds, lies more than 1000 steps back by then; its exit comes after)."""
+    async with Chromium(root / "chromium", nice=nice) as page:
         await page.navigate(url)
         await page.wait_js("window.robotctlView.framesDrawn > 0", what="a frame", timeout_s=30)
         t0, n0 = time.monotonic(), await page.js("window.robotctlView.framesDrawn")
         await asyncio.sleep(seconds)
         n1 = await page.js("window.robotctlView.framesDrawn")
         fps = (n1 - n0) / (time.monotonic() - t0)
+        status = request(sock, "status")
         if shot is not None:
             shot.write_bytes(await page.screenshot())
-        return fps
+        return fps, status
 
 
 async def with_poller(url: str, seconds: float) -> float:
@@ -134,6 +138,7 @@ def daemon_side(seconds: float, block_s: float, action_s: float) -> dict:
 
     config = from_mapping(RunConfig, tomllib.loads(CONFIG.format(action=action_s)), "bench")
     samples: dict[bool, list[float]] = {False: [], True: []}
+    compute: dict[bool, list[float]] = {False: [], True: []}  # the stages but the action
     with tempfile.TemporaryDirectory(prefix="view-cost-") as tmp:
         sock, flag = Path(tmp) / "ctl.sock", Path(tmp) / "watching"
         live = LiveRun(config.loop)
@@ -156,6 +161,8 @@ def daemon_side(seconds: float, block_s: float, action_s: float) -> dict:
             elif now >= state["skip_until"]:
                 loop_ms = 1000 * (sum(r.timings.values()) - action_s)
                 samples[state["on"]].append(loop_ms)
+                compute[state["on"]].append(
+                    1000 * sum(t for k, t in r.timings.items() if k != "act"))
 
         with ControlServer(sock, mode=0o660, handle=live.handle), \
                 build(config, source="bench") as run:
@@ -173,9 +180,11 @@ def daemon_side(seconds: float, block_s: float, action_s: float) -> dict:
         encodings = live.feed.encodings
     out = {}
     for on, label in ((False, "without"), (True, "with")):
-        x = np.array(samples[on])
+        x, c = np.array(samples[on]), np.array(compute[on])
         out[label] = {"steps": len(x), "p50_ms": float(np.percentile(x, 50)),
-                      "p99_ms": float(np.percentile(x, 99))}
+                      "p99_ms": float(np.percentile(x, 99)),
+                      "compute_p50_ms": float(np.percentile(c, 50)),
+                      "compute_p99_ms": float(np.percentile(c, 99))}
     out["encodings"] = encodings
     return out
 
@@ -193,6 +202,9 @@ def main() -> None:
     p.add_argument("--client", choices=("chromium", "http"), default="chromium",
                    help="what watches: the page in headless chromium (default), or a plain "
                    "HTTP client polling like the page (the daemon's side of the cost alone)")
+    p.add_argument("--browser-nice", type=int, default=0, metavar="N",
+                   help="run chromium at this niceness (default 0; 19: a viewer that yields "
+                   "the CPU to the robot, as one on another machine does)")
     p.add_argument("--daemon-side", action="store_true",
                    help="the daemon's share only, in this process, in short blocks (see above)")
     p.add_argument("--seconds", type=float, default=240.0,
@@ -204,10 +216,12 @@ def main() -> None:
         a, b = r["without"], r["with"]
         print(f"daemon side, {args.seconds:g} s in blocks of {block:g} s, actions "
               f"{1e3 * args.action_time_s:g} ms, {r['encodings']} encodings:")
-        print(f"  without a view  loop p50 {a['p50_ms']:.2f} ms  p99 {a['p99_ms']:.2f} ms  "
-              f"({a['steps']} steps)")
-        print(f"  with a view     loop p50 {b['p50_ms']:.2f} ms  p99 {b['p99_ms']:.2f} ms  "
-              f"({b['steps']} steps)  p99 {100 * (b['p99_ms'] / a['p99_ms'] - 1):+.1f}%")
+        for label, x in (("without a view", a), ("with a view", b)):
+            print(f"  {label:<15} loop p99 {x['p99_ms']:6.2f} ms   stages but the action: "
+                  f"p50 {x['compute_p50_ms']:.2f} ms, p99 {x['compute_p99_ms']:.2f} ms   "
+                  f"({x['steps']} steps)")
+        print(f"  with/without: loop p99 {100 * (b['p99_ms'] / a['p99_ms'] - 1):+.1f}%, stages "
+              f"p99 {100 * (b['compute_p99_ms'] / a['compute_p99_ms'] - 1):+.1f}%")
         if args.json is not None:
             args.json.write_text(json.dumps(r, indent=2))
         return
@@ -226,15 +240,16 @@ def main() -> None:
                     page = block % 2 == 1
                     last = block == 2 * args.blocks - 1
                     t0 = time.monotonic()
-                    fps = None
+                    fps = status = None
                     if page and args.client == "http":
                         fps = asyncio.run(with_poller(view.url, args.block_s))
                     elif page:
-                        fps = asyncio.run(with_page(view.url, root, args.block_s,
-                                                    args.screenshot if last else None))
+                        fps, status = asyncio.run(with_page(
+                            view.url, sock, root, args.block_s,
+                            args.screenshot if last else None, args.browser_nice))
                     else:
                         time.sleep(args.block_s)
-                    status = request(sock, "status")
+                    status = status or request(sock, "status")
                     rows.append({"page": page, "loop_p99_ms": status["loop_p99_ms"],
                                  "fps": fps, "seconds": time.monotonic() - t0,
                                  "drop_rate": status["drop_rate"]})

@@ -114,8 +114,9 @@ class ViewProcess:
 class Chromium:
     """A headless chromium and one page of it, over the DevTools protocol."""
 
-    def __init__(self, profile: Path, *, width: int = 1500, height: int = 1120) -> None:
-        self.profile, self.width, self.height = profile, width, height
+    def __init__(self, profile: Path, *, width: int = 1500, height: int = 1120,
+                 nice: int = 0) -> None:
+        self.profile, self.width, self.height, self.nice = profile, width, height, nice
         self.proc: subprocess.Popen | None = None
         self._ids = itertools.count(1)
         self._waiting: dict[int, asyncio.Future] = {}
@@ -134,6 +135,8 @@ class Chromium:
                 f"--window-size={self.width},{self.height}", "about:blank"]
         if os.geteuid() == 0:
             args.insert(1, "--no-sandbox")  # chromium refuses to run as root with its sandbox
+        if self.nice:
+            args = ["nice", "-n", str(self.nice), *args]
         self.log = (self.profile / "chromium.log").open("wb")
         self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=self.log)
         deadline = time.monotonic() + 30
