@@ -28,7 +28,7 @@ from robotctl import seeding
 from robotctl.env import RobotEnv
 from robotctl.errors import DriverError
 from robotctl.explore import Explorer
-from robotctl.learners.base import Experience
+from robotctl.learners.base import Experience, Policy
 from robotctl.learning import LearnerThread
 
 log = logging.getLogger(__name__)
@@ -48,7 +48,9 @@ class StepRecord:
         explore_p: probability that the action was random.
         timings: seconds per stage (:data:`STAGES`).
         sensed_at: ``time.monotonic()`` when the next state was sensed.
-        info: the env's info for the step (task metrics, outcome).
+        info: the env's info for the step (task metrics, outcome, the camera's ``detections``).
+        explored: the action was a random one (False: the policy's greedy action).
+        policy: the policy snapshot that chose the action (a reference; frozen).
         evaluation: a greedy evaluation step (nothing offered, ``learned`` is False).
     """
 
@@ -60,6 +62,8 @@ class StepRecord:
     timings: dict[str, float]
     sensed_at: float
     info: dict
+    explored: bool = False
+    policy: Policy | None = None
     evaluation: bool = False
 
 
@@ -136,11 +140,11 @@ class Controller:
         done = info["terminal"]
         while not done:
             t0 = time.perf_counter()
+            policy = self.learner.current()
             if evaluation:
-                action, p = np.asarray(self.learner.current().greedy(state), float), 0.0
+                action, p, explored = np.asarray(policy.greedy(state), float), 0.0, False
             else:
-                action, p = self.explorer.choose(self.learner.current(), state, rng,
-                                                 episode=index)
+                action, p, explored = self.explorer.choose(policy, state, rng, episode=index)
             policy_s = time.perf_counter() - t0
             nxt, reward, terminated, truncated, info = self.env.step(action)
             t1 = time.perf_counter()
@@ -150,7 +154,7 @@ class Controller:
             tally.add(reward, p, info.get("distance", math.nan))
             self.steps += 1
             record = StepRecord(index, tally.steps - 1, experience, learned, p, timings,
-                                info["sensed_at"], info, evaluation)
+                                info["sensed_at"], info, explored, policy, evaluation)
             for hook in self.hooks:
                 hook(record)
             if terminated:

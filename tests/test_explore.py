@@ -35,7 +35,7 @@ class FixedWires:
 def choose_many(config, policy, n=2000, seed=0):
     explorer, rng = make_explorer(config), np.random.default_rng(seed)
     results = [explorer.choose(policy, STATE, rng) for _ in range(n)]
-    return np.array([a for a, _ in results]), np.array([p for _, p in results])
+    return np.array([c.action for c in results]), np.array([c.p for c in results])
 
 
 def test_epsilon_zero_is_greedy():
@@ -156,3 +156,18 @@ def test_the_controller_explores_with_each_episodes_epsilon():
     with build(c) as run:
         run.execute()
         assert [e.explore_p for e in run.results] == pytest.approx([0.6, 0.4, 0.2, 0.0])
+
+
+def test_choose_says_whether_the_action_was_random():
+    policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
+    explorer = make_explorer(ExploreConfig(epsilon=0.5))
+    rng = np.random.default_rng(3)
+    flags = []
+    for _ in range(200):
+        choice = explorer.choose(policy, STATE, rng)
+        assert choice.p == 0.5
+        greedy = np.array_equal(choice.action, policy.greedy(STATE))
+        assert choice.random is not greedy  # a Gaussian draw never lands on the greedy action
+        flags.append(choice.random)
+    assert 60 < sum(flags) < 140
+    assert make_explorer(ExploreConfig(mode="none")).choose(policy, STATE, rng).random is False
