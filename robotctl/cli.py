@@ -17,7 +17,10 @@ from collections.abc import Sequence
 
 from robotctl.errors import RobotctlError
 
-COMMANDS = ("sim", "run", "ctl", "profile", "calibrate", "plot", "drive", "sensors")
+COMMANDS = (
+    "sim", "run", "ctl", "profile", "calibrate", "plot", "drive", "sensors", "record", "evaluate",
+    "tune",
+)
 
 log = logging.getLogger("robotctl")
 

@@ -80,3 +80,29 @@ def value_surface(
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def error_curves(results: Mapping[str, dict], path: Path, *, title: str = "") -> None:
+    """The parameter test's error curves (the seed's Fig. 22): per learner the mean test error
+    after each training sample, a band of one standard deviation across repeats, its guessing
+    line (dashed) and its crossing. Each result is ``robotctl evaluate``'s JSON."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label, r in results.items():
+        x = np.asarray(r["samples"])
+        mean, sd = np.asarray(r["curve_mean"]), np.sqrt(np.asarray(r["curve_var"]))
+        (line,) = ax.plot(x, mean, label=f"{label} (crossing: {r['crossing_sample'] or 'none'})")
+        ax.fill_between(x, mean - sd, mean + sd, color=line.get_color(), alpha=0.2, lw=0)
+        ax.axhline(r["guess_error"], color="red", ls="--", lw=1)
+        if r["crossing_sample"] is not None:
+            ax.axvline(r["crossing_sample"], color=line.get_color(), ls=":", lw=1)
+    ax.plot([], [], color="red", ls="--", lw=1, label="guessing (best constant)")
+    ax.set_xlabel("training samples presented")
+    ax.set_ylabel("mean absolute error on the test set")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 
-STREAMS = ("learner", "starts", "noise", "explore")
-"""learner: weights and replay; starts: each episode's start; noise: the simulator's sensor
-noise per episode; explore: each episode's exploration."""
+STREAMS = ("learner", "starts", "noise", "explore", "split", "anneal")
+"""learner: weights and replay (offline: per repeat); starts: each episode's start; noise: the
+simulator's sensor noise per episode; explore: each episode's exploration; split: the offline
+parameter test's train/test split per repeat; anneal: the simulated annealing's proposal and
+acceptance draws per iteration."""
 
 
 def sequence(seed: int, stream: str, *index: int) -> np.random.SeedSequence:

@@ -45,6 +45,11 @@ class Policy(Protocol):
         """Q(state, a) for each row of ``actions`` ``(M, action_dim)``; returns ``(M,)``."""
         ...
 
+    def values(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Q(states[i], actions[i]) for paired rows ``(M, state_dim)`` and ``(M, action_dim)``;
+        returns ``(M,)`` (the offline parameter test predicts a whole test set at once)."""
+        ...
+
 
 class WirePolicy(Policy, Protocol):
     """A policy that also exposes its wires (for the adaptive wire-spread exploration)."""

@@ -108,6 +108,10 @@ class RasterPolicy:
         """The table entry of the action cell each row of ``actions`` (M, d) falls in; (M,)."""
         return self._table[self._states.index(state), self._actions.index(actions)]
 
+    def values(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """The entry of each pair ``(states[i], actions[i])``, rows (M, d) each; (M,)."""
+        return self._table[self._states.index(states), self._actions.index(actions)]
+
 
 class RasterLearner(Learner):
     """Tabular Q-learning on rasterised states and actions.

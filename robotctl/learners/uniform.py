@@ -25,6 +25,10 @@ class UniformPolicy:
         """Zeros: this policy values every action alike; returns (M,)."""
         return np.zeros(len(actions))
 
+    def values(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Zeros, one per pair of rows; returns (M,)."""
+        return np.zeros(len(actions))
+
 
 class UniformLearner(Learner):
     """Learns nothing. :meth:`snapshot` returns the same policy every time: there is no model

@@ -80,6 +80,8 @@ class WireFitConfig:
     batch_size: int = 16
     """Transitions per gradient step: the new one and its replays are presented in order, in
     chunks of this many with their gradients summed. 1 is the seed's one update per sample."""
+    backprop_iters: int = 1
+    """Back-propagation steps per chunk (the seed's "back-propagation iterations" per sample)."""
     wire_spread: float = 0.8
     """Initial wire actions fill [-wire_spread, wire_spread]^action_dim (a maximin Latin
     hypercube), in (0, 1)."""
@@ -107,6 +109,7 @@ class WireFitConfig:
             ("replay_mode", self.replay_mode in REPLAY_MODES, f"one of {REPLAY_MODES}"),
             ("replay_capacity", self.replay_capacity >= 1, ">= 1"),
             ("batch_size", self.batch_size >= 1, ">= 1"),
+            ("backprop_iters", self.backprop_iters >= 1, ">= 1"),
             ("wire_spread", 0 < self.wire_spread < 1, "in (0, 1)"),
             ("q_init", finite(self.q_init), "a finite number"),
             ("state_low", all(finite(v) for v in self.state_low), "finite numbers"),
@@ -307,6 +310,12 @@ class WireFitPolicy:
         u, q = self.wires(state)
         return wire_q(u, q, np.asarray(actions, dtype=float), self._c, self._eps)
 
+    def values(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Q(states[i], actions[i]) for paired rows ``(M, state_dim)``, ``(M, action_dim)``:
+        one forward pass for all M states; returns (M,)."""
+        u, q, _ = self._net.forward(np.asarray(states, dtype=float).reshape(len(actions), -1))
+        return wire_q(u, q, np.asarray(actions, dtype=float), self._c, self._eps)
+
 
 class WireFitLearner(Learner):
     """Wire fitting trained by back-propagation with momentum and replay (persistent excitation).
@@ -354,7 +363,8 @@ class WireFitLearner(Learner):
         )
         for j in range(0, len(idx) + 1, cfg.batch_size):
             k = slice(j, j + cfg.batch_size)
-            self._update(*(x[k] for x in batch))
+            for _ in range(cfg.backprop_iters):
+                self._update(*(x[k] for x in batch))
         buf.add(s[0], a[0], r[0], s2[0], done[0])
 
     def _update(self, s, a, r, s2, done) -> None:

@@ -1,0 +1,164 @@
+"""Where the parameter test's repeats run: local processes or a Dask distributed cluster.
+
+An executor is anything with ``map(fn, items) -> list`` (results in the order of ``items``) and
+``close()``; ``fn`` is a module-level function, ``items`` picklable. Every repeat draws its
+randomness from ``(seed, repeat)`` alone and every worker runs one BLAS thread, so results do not
+depend on the executor, the number of workers or which worker ran what.
+
+- :class:`LocalExecutor`: a :class:`~concurrent.futures.ProcessPoolExecutor` of spawned workers
+  (``workers=1`` runs in this process, no pool). Spawned, not forked: each worker imports numpy
+  itself after :func:`robotctl.offline.threads.single_thread` has limited its threads.
+- :class:`DaskExecutor`: ``distributed.Client(scheduler)`` for an existing cluster (its workers
+  must have robotctl and the same numpy installed), or a ``LocalCluster`` of ``workers``
+  single-threaded worker processes. Needs the ``cluster`` extra; Dask is imported only here.
+
+Both are context managers; the pool, client and cluster are closed on every way out.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any, Protocol
+
+from robotctl.errors import ConfigError, RobotctlError
+from robotctl.offline.threads import single_thread
+
+log = logging.getLogger(__name__)
+
+EXECUTORS = ("local", "dask")
+
+
+class MissingExtra(RobotctlError, ImportError):
+    """An optional dependency is not installed; the message says which extra to install."""
+
+
+Done = Callable[[int], None] | None
+
+
+class Executor(Protocol):
+    def map(self, fn: Callable[[Any], Any], items: Iterable[Any], done: Done = None) -> list[Any]:
+        """``[fn(x) for x in items]``, computed wherever the executor runs things; ``done(k)``
+        is called in this process as the ``k``-th result (in any order) arrives."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class _Closing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class LocalExecutor(_Closing):
+    """``workers`` spawned processes on this machine (default: one per CPU)."""
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = workers or os.cpu_count() or 1
+        self._pool = None
+        if self.workers > 1:
+            self._pool = ProcessPoolExecutor(
+                self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=single_thread)
+
+    def map(self, fn: Callable[[Any], Any], items: Iterable[Any], done: Done = None) -> list[Any]:
+        if self._pool is None:
+            results = []
+            for x in items:
+                results.append(fn(x))
+                if done is not None:
+                    done(len(results))
+            return results
+        futures = [self._pool.submit(fn, x) for x in items]
+        try:
+            for k, _ in enumerate(as_completed(futures), start=1):
+                if done is not None:
+                    done(k)
+            return [f.result() for f in futures]
+        finally:
+            for f in futures:
+                f.cancel()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __repr__(self) -> str:
+        return f"LocalExecutor(workers={self.workers}{', closed' if self._pool is None else ''})"
+
+
+class DaskExecutor(_Closing):
+    """Tasks on a Dask cluster: ``scheduler`` (an address such as ``tcp://host:8786``) or, when
+    it is None, a ``LocalCluster`` of ``workers`` single-threaded processes."""
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None) -> None:
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError as e:
+            raise MissingExtra(
+                "--executor dask needs the 'cluster' extra: pip install -e '.[cluster]'") from e
+        # Dask logs every worker and connection at INFO; keep robotctl's output to its own
+        # lines unless the user asked for more (robotctl -v sets the root logger to DEBUG).
+        if not log.isEnabledFor(logging.DEBUG):
+            logging.getLogger("distributed").setLevel(logging.WARNING)
+        self.scheduler, self.workers = scheduler, workers
+        self._cluster = self._client = None
+        try:
+            if scheduler is None:
+                self._cluster = LocalCluster(
+                    n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+                    processes=True, dashboard_address="127.0.0.1:0",  # any free port
+                    silence_logs=logging.ERROR)
+                self._client = Client(self._cluster)
+            else:
+                self._client = Client(scheduler, timeout="30s")
+        except BaseException as e:
+            self.close()
+            if isinstance(e, OSError | TimeoutError):
+                raise RobotctlError(f"--scheduler {scheduler}: cannot connect: {e}") from e
+            raise
+
+    def map(self, fn: Callable[[Any], Any], items: Iterable[Any], done: Done = None) -> list[Any]:
+        from distributed import as_completed as dask_completed
+
+        futures = self._client.map(fn, list(items), pure=False)
+        try:
+            for k, _ in enumerate(dask_completed(futures), start=1):
+                if done is not None:
+                    done(k)
+            return self._client.gather(futures)
+        except BaseException:
+            self._client.cancel(futures)
+            raise
+
+    def close(self) -> None:
+        for part in (self._client, self._cluster):
+            if part is not None:
+                try:
+                    part.close()
+                except Exception as e:  # closing must not hide the error that got us here
+                    log.warning("closing %r: %s", part, e)
+        self._client = self._cluster = None
+
+    def __repr__(self) -> str:
+        where = self.scheduler or f"LocalCluster({self.workers})"
+        return f"DaskExecutor({where}{', closed' if self._client is None else ''})"
+
+
+def open_executor(kind: str, *, scheduler: str | None = None,
+                  workers: int | None = None) -> LocalExecutor | DaskExecutor:
+    """The executor ``kind`` (one of :data:`EXECUTORS`) names."""
+    if kind == "local":
+        if scheduler is not None:
+            raise ConfigError("--scheduler: only with --executor dask")
+        return LocalExecutor(workers)
+    if kind == "dask":
+        return DaskExecutor(scheduler, workers)
+    raise ConfigError(f"--executor: unknown {kind!r}, expected one of {', '.join(EXECUTORS)}")
