@@ -82,6 +82,12 @@ def test_evaluate_writes_the_curve_json_and_png(recorded, tmp_path, capsys):
     r2 = json.loads(again.read_text())
     for k in ("guess_error", "curve_mean", "curve_var", "crossing_sample"):
         assert r2[k] == r[k]
+    both = tmp_path / "both.png"
+    assert main(["plot", "errors", str(out), str(again), "--out", str(both)]) == 0
+    assert both.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    capsys.readouterr()
+    assert main(["plot", "errors", str(png), "--out", str(tmp_path / "x.png")]) == 1
+    assert "not a readable robotctl evaluate result" in capsys.readouterr().err
 
 
 def test_a_recording_killed_by_sigkill_leaves_a_store_evaluate_reads(tmp_path):

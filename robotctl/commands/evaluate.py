@@ -94,8 +94,9 @@ def run(args: argparse.Namespace) -> int:
     error_curves({args.learner: data}, png, title=f"{args.data}: {args.repeats} repeats, seed "
                  f"{args.seed}")
     crossing = figures["crossing_sample"]
-    print(f"{args.learner}: guessing line {figures['guess_error']:.4f}; crosses it at sample "
-          f"{crossing if crossing is not None else 'never'} of {data['train']}; error over the "
-          f"last 10% {figures['tail_error']:.4f}; {wall:.1f} s")
+    crossed = (f"crosses it at sample {crossing} of {data['train']}" if crossing is not None
+               else f"stays above it for all {data['train']} samples")
+    print(f"{args.learner}: guessing line {figures['guess_error']:.4f}; {crossed}; error over "
+          f"the last 10% {figures['tail_error']:.4f}; {wall:.1f} s")
     print(f"wrote {args.json} and {png}")
     return 0

@@ -12,11 +12,13 @@ import numpy as np
 from robotctl.commands import check_out
 from robotctl.errors import ConfigError
 from robotctl.learners import load_checkpoint
-from robotctl.plots import learning_curve, value_surface
+from robotctl.plots import error_curves, learning_curve, value_surface
 
-HELP = "plot a learned Q surface over the 2-D action space (value) or learning curves (curve)"
+HELP = ("plot a learned Q surface over the 2-D action space (value), learning curves (curve) or "
+        "parameter-test error curves (errors)")
 EXAMPLE = "robotctl plot value --checkpoint runs/demo/checkpoint.npz --state 0.3,0.6 --out q.png"
 CURVE_EXAMPLE = "robotctl plot curve runs/a/summary.json runs/b/summary.json --out curves.png"
+ERRORS_EXAMPLE = "robotctl plot errors wirefit.json raster.json --out fig22.png"
 
 #: Grid points per axis of ``plot value``: the grid is resolution**2 Q evaluations.
 RESOLUTION_RANGE = (2, 1001)
@@ -36,7 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "'curve' draws the\nfinal distance and exploration probability per episode of runs "
         "(their summary.json).\nSee 'robotctl plot value --help' and 'robotctl plot curve --help'."
     )
-    p.epilog = f"examples:\n  {EXAMPLE}\n  {CURVE_EXAMPLE}"
+    p.epilog = f"examples:\n  {EXAMPLE}\n  {CURVE_EXAMPLE}\n  {ERRORS_EXAMPLE}"
     sub = p.add_subparsers(dest="what", required=True, metavar="WHAT")
     v = sub.add_parser(
         "value",
@@ -71,6 +73,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     c.add_argument("summaries", type=Path, nargs="+", help="summary.json files")
     c.add_argument("--out", type=Path, default=Path("curves.png"),
                    help="PNG to write; its folder must exist (default curves.png)")
+    e = sub.add_parser(
+        "errors",
+        help="error curves of robotctl evaluate results, side by side (the seed's Fig. 22)",
+        description=(
+            "Draw the test error after each training sample of one or more robotctl evaluate\n"
+            "results (their JSON), with the spread across repeats and each guessing line."
+        ),
+        epilog=f"example: {ERRORS_EXAMPLE}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    e.add_argument("results", type=Path, nargs="+", help="robotctl evaluate JSON files")
+    e.add_argument("--out", type=Path, default=Path("errors.png"),
+                   help="PNG to write; its folder must exist (default errors.png)")
 
 
 def _number(value: object) -> bool:
@@ -158,12 +173,27 @@ def _curve(args: argparse.Namespace) -> None:
     learning_curve(summaries, args.out)
 
 
+def _errors(args: argparse.Namespace) -> None:
+    results: dict[str, dict] = {}
+    for path in args.results:
+        try:
+            r = json.loads(path.read_text())
+            keys = ("learner", "samples", "curve_mean", "curve_var", "guess_error",
+                    "crossing_sample")
+            missing = [k for k in keys if k not in r]
+        except (OSError, ValueError, TypeError) as e:
+            raise ConfigError(f"{path}: not a readable robotctl evaluate result ({e})") from e
+        if missing:
+            raise ConfigError(f"{path}: not a robotctl evaluate result: no {missing[0]!r}")
+        label = r["learner"] if r["learner"] not in results else f"{r['learner']} ({path.name})"
+        results[label] = r
+    error_curves(results, args.out, title="parameter test: test error per training sample")
+
+
 def run(args: argparse.Namespace) -> int:
-    inputs = [args.checkpoint] if args.what == "value" else args.summaries
+    inputs = {"value": lambda: [args.checkpoint], "curve": lambda: args.summaries,
+              "errors": lambda: args.results}[args.what]()
     check_out(args.out, inputs)
-    if args.what == "value":
-        _value(args)
-    else:
-        _curve(args)
+    {"value": _value, "curve": _curve, "errors": _errors}[args.what](args)
     print(f"wrote {args.out}")
     return 0
