@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -270,3 +271,12 @@ def test_sweep_on_local_processes_equals_one_process():
         results.append(sweep.result())
     assert results[0] == results[1]
     assert results[0]["evaluated_states"] == results[0]["evaluated_states"] >= 2
+
+
+def test_local_workers_run_one_blas_thread_and_keep_the_order():
+    with LocalExecutor(2) as executor:
+        assert executor.map(os.getenv, ["OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"]) == ["1", "1"]
+        done = []
+        assert executor.map(abs, [-3, 2, -1], done.append) == [3, 2, 1]
+        assert sorted(done) == [1, 2, 3]
+    assert "closed" in repr(executor)

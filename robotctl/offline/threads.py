@@ -9,6 +9,7 @@ same variables for its workers (``distributed.nanny.pre-spawn-environ``).
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 
@@ -21,7 +22,10 @@ def single_thread() -> None:
     This is the worker's own environment, set before anything reads it; the parent process's
     environment is left alone.
     """
-    if "numpy" in sys.modules:  # too late for the variables to matter: a programming error
-        raise RuntimeError("robotctl.offline.threads.single_thread: numpy is already loaded")
+    if "numpy" in sys.modules:  # e.g. the parent's main script imports numpy at its top
+        logging.getLogger(__name__).warning(
+            "numpy was loaded before the worker could limit its BLAS threads to 1 (does the "
+            "main script import numpy at its top?); results may differ across processes")
+        return
     for name in VARIABLES:
         os.environ[name] = "1"
