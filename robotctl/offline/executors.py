@@ -85,10 +85,24 @@ class LocalExecutor(_Closing):
             for f in futures:
                 f.cancel()
 
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+    def close(self, *, terminate: bool = False) -> None:
+        """Shut the pool down, waiting for running tasks; ``terminate`` kills them instead."""
+        if self._pool is None:
+            return
+        pool, self._pool = self._pool, None
+        if terminate:
+            # Ctrl-C or SIGTERM: do not wait for repeats whose results nobody will read.
+            # Python 3.14 has terminate_workers(); before it, the pool's processes are private.
+            kill = getattr(pool, "terminate_workers", None)
+            if kill is not None:
+                kill()
+            else:
+                for process in list(getattr(pool, "_processes", {}).values()):
+                    process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+    def __exit__(self, kind: type | None, *exc: object) -> None:
+        self.close(terminate=kind is not None and issubclass(kind, KeyboardInterrupt))
 
     def __repr__(self) -> str:
         return f"LocalExecutor(workers={self.workers}{', closed' if self._pool is None else ''})"
