@@ -8,8 +8,9 @@ Seed 003 tunes its learners without moving the robot: transitions recorded under
   the seed's names, mapped onto the learner config dataclasses; parameter files.
 - :mod:`~robotctl.offline.paramtest`: the parameter test (90/10 split per repeat, sequential
   presentation, error curve, guessing line, crossing) behind ``robotctl evaluate``.
-- :mod:`~robotctl.offline.annealing`: simulated annealing with a resumable history
-  (``robotctl tune``).
+- :mod:`~robotctl.offline.annealing`: simulated annealing, resumable from its history;
+  :mod:`~robotctl.offline.sweep`: a ``robotctl tune`` sweep, its energies on an executor and its
+  state file.
 - :mod:`~robotctl.offline.executors`: where the repeats run: local processes or Dask.
 
 This package module imports nothing heavy (no numpy): the local executor's spawned workers import
