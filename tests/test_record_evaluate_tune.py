@@ -242,3 +242,19 @@ def test_help_has_an_example(command, capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args([command, "--help"])
     assert f"example: robotctl {command} " in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, match", [
+    (("record", "--samples", "0", "--out", "{tmp}/r"), "--samples: expected an integer >= 1"),
+    (("tune", "--data", "{rec}", "--learner", "raster", "--iterations", "1", "--scheduler",
+      "tcp://127.0.0.1:1", "--json", "{tmp}/t.json"), "--scheduler: only with --executor dask"),
+    (("tune", "--data", "{rec}", "--learner", "raster", "--iterations", "0", "--json",
+      "{tmp}/t.json"), "--iterations: expected an integer >= 1, got 0"),
+    (("evaluate", "--data", "{rec}", "--learner", "raster", "--json", "{tmp}/no/o.json"),
+     "folder {tmp}/no does not exist"),
+])
+def test_bad_options_are_one_line_and_exit_1(recorded, tmp_path, capsys, args, match):
+    fill = {"tmp": str(tmp_path), "rec": str(recorded)}
+    code = main([a.format(**fill) for a in args])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and "\n" not in err and match.format(**fill) in err, err
