@@ -132,10 +132,10 @@ class DaskExecutor(_Closing):
                     silence_logs=logging.ERROR)
                 self._client = Client(self._cluster)
             else:
-                self._client = Client(scheduler, timeout="30s")
+                self._client = Client(scheduler, timeout="10s")
         except BaseException as e:
             self.close()
-            if isinstance(e, OSError | TimeoutError):
+            if scheduler is not None and isinstance(e, OSError | TimeoutError):
                 raise RobotctlError(f"--scheduler {scheduler}: cannot connect: {e}") from e
             raise
 
