@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import numpy as np
 
-STREAMS = ("learner", "starts", "noise", "explore", "evaluation", "split", "anneal")
+STREAMS = ("learner", "starts", "noise", "explore", "split", "anneal", "evaluation")
 """learner: weights and replay (offline: per repeat); starts: each episode's start; noise: the
-simulator's sensor noise per episode; explore: each episode's exploration; evaluation: the starts
-and noise of the greedy evaluation episodes after training, apart from the training episodes';
-split: the offline parameter test's train/test split per repeat; anneal: the simulated
-annealing's proposal and acceptance draws per iteration. New streams go at the end: a stream's
-position is part of its key."""
+simulator's sensor noise per episode; explore: each episode's exploration; split: the offline
+parameter test's train/test split per repeat; anneal: the simulated annealing's proposal and
+acceptance draws per iteration; evaluation: the starts and noise of the greedy evaluation
+episodes after training, apart from the training episodes'. New streams go at the end: a
+stream's position is part of its key."""
 
 
 def sequence(seed: int, stream: str, *index: int) -> np.random.SeedSequence:
