@@ -78,7 +78,7 @@ def test_a_resume_runs_a_missing_evaluation_and_keeps_a_finished_one(tmp_path):
 def test_a_bad_eval_episodes_is_a_one_line_error(tmp_path, capsys):
     assert main(["sim", "--eval-episodes", "-1", "--out", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err.strip()
-    assert err == "robotctl sim: error: --eval_episodes: expected an integer >= 0, got -1"
+    assert err == "robotctl sim: error: --eval-episodes: expected an integer >= 0, got -1"
     assert not (tmp_path / "o" / "summary.json").exists()
 
 

@@ -72,7 +72,8 @@ def with_flags(config: RunConfig, args: argparse.Namespace) -> RunConfig:
             try:
                 run = dataclasses.replace(run, **{name: value})
             except ConfigError as e:
-                raise ConfigError(f"--{e}") from None
+                why = str(e).removeprefix(name)  # the message names the field: name the flag
+                raise ConfigError(f"--{name.replace('_', '-')}{why}") from None
     return dataclasses.replace(config, run=run)
 
 
