@@ -21,7 +21,7 @@ from robotctl.learners import load_checkpoint
 from robotctl.store import RunStore
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIG = "[centre]\nsteps_per_episode = 50\n"
+CONFIG = "[run]\neval_episodes = 2\n[centre]\nsteps_per_episode = 50\n"
 EPISODES = "10"
 
 

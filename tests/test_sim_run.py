@@ -12,6 +12,8 @@ from robotctl.cli import main
 from robotctl.learners import load_checkpoint
 
 SHORT = """
+[run]
+eval_episodes = 2
 [centre]
 steps_per_episode = 15
 """
@@ -78,7 +80,7 @@ def test_realtime_learns_in_the_background_and_counts_drops(tmp_path):
 
     # A learner far slower than the loop (a wide network, one update per replayed sample) drops.
     slow = (
-        "[centre]\nsteps_per_episode = 40\n[loop]\naction_time_s = 0.01\n"
+        "[run]\neval_episodes = 2\n[centre]\nsteps_per_episode = 40\n[loop]\naction_time_s = 0.01\n"
         "[wirefit]\nhidden = [1024, 1024]\nreplay = 64\nbatch_size = 1\n"
     )
     s = sim(tmp_path, "rt_slow", "--clock", "realtime", "--episodes", "1", config=slow)
