@@ -28,7 +28,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from bench.machine import describe, load
+from bench.machine import deb_version, describe, load
 from drivers import open_driver
 from drivers.thymio_dbus import SENSORS_VARIABLE, WHEELS_EVENT
 from tests.aseba_stack import INSTALL, NODE, AsebaStack, missing_components
@@ -38,7 +38,7 @@ WATCHDOG_MS = 500
 CHILD_PERIOD_S = 0.1  # shorter than the keep-alive period, so every send is a printed command
 CHILD = """
 import sys, time
-from bench.machine import describe, load
+from bench.machine import deb_version, describe, load
 from drivers import open_driver
 drv = open_driver(sys.argv[1])
 while True:
@@ -96,14 +96,6 @@ def stop_trial(stack: AsebaStack) -> tuple[float, float]:
         child.stdout.close()
 
 
-def aseba_version() -> str:
-    try:
-        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "aseba"],
-                             capture_output=True, text=True, timeout=10)
-        return out.stdout.strip() or "unknown version"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown version"
-
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
@@ -115,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.quick:
         args.writes, args.reads, args.trials = 200, 30, 2
-    print(describe(f"aseba {aseba_version()}"))
+    print(describe(f"aseba {deb_version('aseba')}"))
     missing = missing_components()
     if missing:
         print(f"missing {', '.join(missing)}; install with: {INSTALL}", file=sys.stderr)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import platform
+import subprocess
 from pathlib import Path
 
 
@@ -32,6 +33,17 @@ def memory_gib() -> float | None:
 def load() -> str:
     """The 1, 5 and 15 minute load averages, as ``uptime`` prints them."""
     return "load average {:.2f}, {:.2f}, {:.2f}".format(*os.getloadavg())
+
+
+
+def deb_version(package: str) -> str:
+    """The installed version of Debian ``package``, or "unknown version"."""
+    try:
+        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", package],
+                             capture_output=True, text=True, timeout=10)
+        return out.stdout.strip() or "unknown version"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown version"
 
 
 def describe(*extra: str) -> str:

@@ -38,7 +38,7 @@ import statistics
 import subprocess
 import time
 
-from bench.machine import describe, load
+from bench.machine import deb_version, describe, load
 from drivers import open_driver
 from sim_backend.scenarios import SCENARIOS
 from sim_backend.world import World
@@ -143,14 +143,6 @@ def enki(steps: int, repeats: int) -> dict | str:
     return json.loads(done.stdout)
 
 
-def enki_version() -> str:
-    try:
-        out = subprocess.run(["dpkg-query", "-W", "-f=${Version}", "python3-enki2"],
-                             capture_output=True, text=True, timeout=10)
-        return out.stdout.strip() or "unknown version"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown version"
-
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
@@ -165,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.steps, args.camera_steps, args.repeats = 20_000, 1_000, 3
     import pymunk
-    print(describe(f"pymunk {pymunk.version}", f"Enki (python3-enki2) {enki_version()}"))
+    print(describe(f"pymunk {pymunk.version}",
+                   f"Enki (python3-enki2) {deb_version('python3-enki2')}"))
     print(f"one Thymio II, walled 4 m x 4 m arena, {DT_S * 1000:.0f} ms steps, same wheel "
           f"schedule; {args.steps} steps ({args.camera_steps} with the camera) x {args.repeats} "
           "runs, median steps/s (wall time)")

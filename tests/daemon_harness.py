@@ -18,6 +18,17 @@ from robotctl.control import request
 REPO = Path(__file__).resolve().parents[1]
 
 
+# a realtime daemon on the simulator that runs until stopped: 20 ms actions, 15-step episodes
+FAST = """
+[run]
+episodes = 100000
+clock = "realtime"
+[loop]
+action_time_s = 0.02
+[centre]
+steps_per_episode = 15
+"""
+
 class Daemon:
     """``robotctl run --config CONFIG [ARGS]`` under ``root``; notifications collected in
     ``notes``."""

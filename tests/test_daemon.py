@@ -15,17 +15,7 @@ import pytest
 from robotctl.cli import main
 from robotctl.errors import ControlError
 from robotctl.store import RunStore
-from tests.daemon_harness import Daemon
-
-FAST = """
-[run]
-episodes = 100000
-clock = "realtime"
-[loop]
-action_time_s = 0.02
-[centre]
-steps_per_episode = 15
-"""
+from tests.daemon_harness import FAST, Daemon
 
 
 def integrity(d: Daemon) -> str:

@@ -15,17 +15,7 @@ import pytest
 
 from robotctl.control import MAX_LINE, encode_request, request
 from robotctl.errors import ConfigError
-from tests.daemon_harness import REPO, Daemon
-
-FAST = """
-[run]
-episodes = 100000
-clock = "realtime"
-[loop]
-action_time_s = 0.02
-[centre]
-steps_per_episode = 15
-"""
+from tests.daemon_harness import FAST, REPO, Daemon
 
 
 def test_snapshot_and_episodes_on_a_running_daemon(tmp_path):
