@@ -450,7 +450,8 @@ def draw_histograms(result: ProfileResult, path: Path, *, title: str = "") -> No
             bins = np.geomspace(lo, hi, 50)
             for key, d in data.items():
                 if len(d):
-                    ax.hist(np.clip(d, lo, None), bins=bins, alpha=0.55, label=f"{key} ({len(d)})")
+                    ax.hist(np.clip(d, lo, None), bins=bins, histtype="stepfilled", alpha=0.55,
+                            label=f"{key} ({len(d)})")
             ax.set_xscale("log")
             subs = (1.0, 2.0, 5.0) if hi / lo < 100 else (1.0,)
             ax.xaxis.set_major_locator(LogLocator(base=10, subs=subs))
