@@ -471,7 +471,7 @@ def test_profile_through_the_thymio_stack(replay_config, tmp_path, capsys):
     out = tmp_path / "p.json"
     with running_stack(tmp_path / "aseba") as stack:
         rc, _, err = profile_cli(["--driver", stack.url(), "--config", str(replay_config),
-                                  "--seconds", "3", "--json", str(out)], capsys)
+                                  "--seconds", "6", "--json", str(out)], capsys)
         targets = stack.peer.get("motor.left.target") + stack.peer.get("motor.right.target")
     assert rc == 0, err
     data = strict_json(out.read_text())

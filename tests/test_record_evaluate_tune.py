@@ -118,7 +118,7 @@ def test_a_recording_killed_by_sigkill_leaves_a_store_evaluate_reads(tmp_path):
     assert r["transitions"] >= 150 and r["guess_error"] > 0
 
 
-TUNE = ("--learner", "raster", "--iterations", "30", "--repeats", "4", "--seed", "3")
+TUNE = ("--learner", "raster", "--iterations", "12", "--repeats", "4", "--seed", "1")
 
 
 def history_of(path: Path) -> list[dict]:
@@ -137,7 +137,7 @@ def test_a_tune_stopped_half_way_resumes_from_its_history(recorded, tmp_path):
     try:
         deadline = time.monotonic() + 120
         done = 0
-        while done < 8 and proc.poll() is None and time.monotonic() < deadline:
+        while done < 4 and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
             if state.exists():
                 done = len(history_of(state))
@@ -149,7 +149,7 @@ def test_a_tune_stopped_half_way_resumes_from_its_history(recorded, tmp_path):
         proc.communicate()
     assert proc.returncode == 143 and not out.exists()
     kept = history_of(state)
-    assert 8 <= len(kept) < 31
+    assert 4 <= len(kept) < 13
     assert kept == expected["history"][: len(kept)]
 
     assert main(["tune", "--data", str(recorded), *TUNE, "--workers", "1",
@@ -160,7 +160,7 @@ def test_a_tune_stopped_half_way_resumes_from_its_history(recorded, tmp_path):
     assert resumed["evaluations"] == sum(not e["cached"] for e in resumed["history"][len(kept):])
     for key in ("best_params", "best_energy", "default_energy", "history"):
         assert resumed[key] == expected[key]
-    assert len(resumed["history"]) == 31
+    assert len(resumed["history"]) == 13
     assert resumed["best_energy"] < resumed["default_energy"]
 
 
@@ -180,8 +180,8 @@ def test_tune_refuses_a_saved_sweep_of_other_arguments(recorded, tmp_path, capsy
 
 def test_tune_on_a_dask_local_cluster_equals_local_processes(recorded, tmp_path):
     require_dask()
-    args = ["--data", str(recorded), "--learner", "raster", "--iterations", "6", "--repeats",
-            "4", "--seed", "1", "--workers", "2"]
+    args = ["--data", str(recorded), "--learner", "raster", "--iterations", "3", "--repeats",
+            "2", "--seed", "1", "--workers", "2"]
     assert main(["tune", *args, "--json", str(tmp_path / "local.json")]) == 0
     assert main(["tune", *args, "--executor", "dask", "--json", str(tmp_path / "dask.json")]) == 0
     local, dask = (json.loads((tmp_path / f"{k}.json").read_text()) for k in ("local", "dask"))

@@ -21,7 +21,8 @@ from robotctl.learners import load_checkpoint
 from robotctl.store import RunStore
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIG = "[run]\neval_episodes = 2\n[centre]\nsteps_per_episode = 50\n"
+# a cheap learner (8 replays, not 128): these tests are about the files, not learning
+CONFIG = "[run]\neval_episodes = 2\n[centre]\nsteps_per_episode = 50\n[wirefit]\nreplay = 8\n"
 EPISODES = "10"
 
 
@@ -42,7 +43,7 @@ def sim_args(tmp_path: Path, out: Path, *extra: str) -> list[str]:
 def test_a_second_run_into_the_same_folder_is_refused_and_loses_nothing(tmp_path, capsys):
     out = tmp_path / "run"
     cfg = tmp_path / "short.toml"
-    cfg.write_text("[centre]\nsteps_per_episode = 5\n")
+    cfg.write_text("[run]\neval_episodes = 0\n[centre]\nsteps_per_episode = 5\n")
     args = ["sim", "--config", str(cfg), "--episodes", "2", "--out", str(out)]
     assert main(args) == 0
     before = (out / "summary.json").read_bytes()
@@ -126,7 +127,7 @@ def test_kill_9_half_way_leaves_a_consistent_directory_and_resume_equals_an_unin
 def test_resume_refuses_another_configuration(tmp_path, capsys):
     out = tmp_path / "run"
     cfg = tmp_path / "short.toml"
-    cfg.write_text("[centre]\nsteps_per_episode = 5\n")
+    cfg.write_text("[run]\neval_episodes = 0\n[centre]\nsteps_per_episode = 5\n")
     assert main(["sim", "--config", str(cfg), "--episodes", "1", "--out", str(out)]) == 0
     capsys.readouterr()
     assert main(["sim", "--episodes", "1", "--seed", "9", "--out", str(out), "--resume"]) == 1
@@ -140,7 +141,7 @@ def test_resume_refuses_another_configuration(tmp_path, capsys):
 def test_every_file_a_run_writes_is_strict_json_and_follows_the_umask(tmp_path):
     out = tmp_path / "run"
     cfg = tmp_path / "short.toml"
-    cfg.write_text("[centre]\nsteps_per_episode = 5\n")
+    cfg.write_text("[run]\neval_episodes = 1\n[centre]\nsteps_per_episode = 5\n")
     old = os.umask(0o027)
     try:
         assert main(["sim", "--config", str(cfg), "--episodes", "2", "--out", str(out),

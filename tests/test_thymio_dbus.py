@@ -157,7 +157,7 @@ def test_missing_service(tmp_path: Path) -> None:
 
 def test_missing_node(shared_stack: AsebaStack) -> None:  # noqa: F811
     with pytest.raises(DriverNotFound, match="node 'nonode' not on medulla's network") as info:
-        open_driver(shared_stack.url("nonode", timeout_s=0.5))
+        open_driver(shared_stack.url("nonode", timeout_s=5))  # a slow medulla still answers
     assert NODE in str(info.value)  # the nodes that are there
 
 

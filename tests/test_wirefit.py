@@ -176,16 +176,14 @@ def test_supervised_fit_reduces_error(mode, batch_size):
     test_x, test_u = rng.random((200, 2)), rng.uniform(-1, 1, (200, 2))
 
     def mse(policy):
-        pairs = zip(test_x, test_u, strict=True)
-        pred = np.array([policy.q_values(x, u[None])[0] for x, u in pairs])
-        return float(np.mean((pred - target_q(test_x, test_u)) ** 2))
+        return float(np.mean((policy.values(test_x, test_u) - target_q(test_x, test_u)) ** 2))
 
     before = mse(learner.snapshot())
-    for _ in range(1500):
+    for _ in range(400):
         x, u = rng.random(2), rng.uniform(-1, 1, 2)
         learner.learn(Experience(x, u, float(target_q(x, u)), x, done=True))
     after = mse(learner.snapshot())
-    assert after < 0.2 * before
+    assert after < 0.1 * before  # measured 0.02-0.03 at 300 samples
 
 
 def trained(seed: int = 0, steps: int = 60, config: WireFitConfig | None = None):
