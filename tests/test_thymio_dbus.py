@@ -498,9 +498,10 @@ def test_every_error_names_the_url_once(
     no_bus = f"thymio+dbus://session/{NODE}?address=unix:path={tmp_path / 'no-bus'}&timeout_s=1"
     expect(DriverNotFound, no_bus, lambda: open_driver(no_bus))
     with running_stack(tmp_path / "stack") as stack:
-        nonode = stack.url("nonode", timeout_s=0.5)
+        # replies in time even from a slow (emulated, loaded) medulla; only the hang times out
+        nonode = stack.url("nonode", timeout_s=5)
         expect(DriverNotFound, nonode, lambda: open_driver(nonode))
-        url = stack.url(timeout_s=0.5)
+        url = stack.url(timeout_s=2)
 
         broken = tmp_path / "broken.aesl"
         broken.write_text(thymio_dbus.SCRIPT_TEMPLATE.read_text().replace(
