@@ -33,9 +33,8 @@ def test_snapshot_and_episodes_on_a_running_daemon(tmp_path):
                              cv2.IMREAD_COLOR)
         assert image.shape == (240, 320, 3)
         assert len(view["value"]["q"]) == 21 * 21 and len(view["value"]["wires"]) == 8
-        time.sleep(0.2)
-        later = d.ctl("snapshot")["view"]
-        assert later["seq"] > view["seq"]  # a newer step, encoded on demand
+        # a newer step, encoded on demand (waited for: an emulated, loaded step can take 0.2 s)
+        d.wait_for("a newer view", lambda: d.ctl("snapshot")["view"]["seq"] > view["seq"], 10)
 
         assert d.ctl("pause")["paused"]
         d.wait_for("paused", lambda: d.status()["state"] == "paused", 10)
