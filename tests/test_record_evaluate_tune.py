@@ -21,17 +21,14 @@ import pytest
 
 from robotctl.cli import build_parser, main
 from robotctl.store import RunStore
+from tests.components import missing
 
 REPO = Path(__file__).resolve().parents[1]
-REQUIRE_ENV = "ROBOTCTL_REQUIRE_COMPONENTS"
 
 
 def require_dask() -> None:
     if importlib.util.find_spec("distributed") is None:
-        reason = "dask[distributed] missing; install with: pip install -e '.[cluster]'"
-        if os.environ.get(REQUIRE_ENV) == "1":
-            pytest.fail(f"{REQUIRE_ENV}=1 and {reason}")
-        pytest.skip(reason)
+        missing("dask[distributed] missing; install with: pip install -e '.[cluster]'")
 
 
 def cli(*args: str) -> subprocess.Popen:
