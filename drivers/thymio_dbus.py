@@ -361,16 +361,24 @@ class ThymioDBusDriver(Driver):
         await self._get_sensors(deadline)  # also the first heartbeat
 
     async def _wait_for_node(self, deadline: float, missing: type[DriverError]) -> int:
-        while True:
-            nodes = (await self._call("GetNodesList", "", [], deadline, gone=missing))[0]
+        """Poll GetNodesList until the node is listed; once medulla has answered without it,
+        a later poll cut short by the deadline still means "not listed", not a timeout."""
+        nodes: list[str] | None = None
+        while nodes is None or time.monotonic() + 0.05 < deadline:
+            if nodes is not None:
+                await asyncio.sleep(0.05)
+            try:
+                nodes = (await self._call("GetNodesList", "", [], deadline, gone=missing))[0]
+            except DriverTimeout:
+                if nodes is None:
+                    raise
+                break
             if self.node in nodes:
                 return (await self._call("GetNodeId", "s", [self.node], deadline))[0]
-            if time.monotonic() + 0.05 >= deadline:
-                raise missing(
-                    f"{self.url}: node {self.node!r} not on medulla's network "
-                    f"(nodes: {', '.join(nodes) or 'none'})"
-                )
-            await asyncio.sleep(0.05)
+        raise missing(
+            f"{self.url}: node {self.node!r} not on medulla's network "
+            f"(nodes: {', '.join(nodes) or 'none'})"
+        )
 
     async def _call(
         self, member: str, signature: str, body: list[Any], deadline: float | None, *,

@@ -9,6 +9,7 @@ A missing component skips these tests, or fails them under ROBOTCTL_REQUIRE_COMP
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
 import os
@@ -159,6 +160,30 @@ def test_missing_node(shared_stack: AsebaStack) -> None:  # noqa: F811
     with pytest.raises(DriverNotFound, match="node 'nonode' not on medulla's network") as info:
         open_driver(shared_stack.url("nonode", timeout_s=5))  # a slow medulla still answers
     assert NODE in str(info.value)  # the nodes that are there
+
+
+def test_a_node_still_missing_at_the_deadline_is_not_a_timeout(
+    shared_stack: AsebaStack, monkeypatch: pytest.MonkeyPatch,  # noqa: F811
+) -> None:
+    # medulla answers the first GetNodesList without the node, then hangs: the poll that
+    # the deadline cuts short must not turn "not listed" into "no reply" (a loaded machine)
+    sleep = asyncio.sleep
+    stopped: list[int] = []
+
+    async def stop_medulla_then_sleep(delay: float) -> None:
+        if not stopped:
+            os.kill(shared_stack.medulla.pid, signal.SIGSTOP)
+            stopped.append(shared_stack.medulla.pid)
+        await sleep(delay)
+
+    monkeypatch.setattr(thymio_dbus.asyncio, "sleep", stop_medulla_then_sleep)
+    try:
+        with pytest.raises(DriverNotFound, match="node 'nonode' not on medulla's network"):
+            open_driver(shared_stack.url("nonode", timeout_s=2))
+    finally:
+        for pid in stopped:
+            os.kill(pid, signal.SIGCONT)
+    assert stopped, "the driver never polled a second time"
 
 
 def test_a_program_that_does_not_compile_is_reported(
