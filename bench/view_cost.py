@@ -104,7 +104,7 @@ async def with_poller(url: str, seconds: float) -> float:
                 data = await r.json()
             view = (data.get("daemon") or {}).get("view")
             if view:
-                seqs.add(view["seq"])
+                seqs.add(view["frame_seq"])
             await asyncio.sleep(max(0.0, 0.1 - (time.monotonic() - now)))
     return len(seqs) / seconds
 

@@ -112,9 +112,17 @@ class Frame:
 
 
 class Camera(Protocol):
-    """What the controller needs of a camera: frames on demand, and a way to let go."""
+    """What the controller needs of a camera: frames on demand, and a way to let go.
+
+    ``capture`` is the sensing frame, taken after the robot stopped. ``preview`` is a frame for
+    display only (``robotctl view``), taken between sensings, possibly while the robot moves:
+    it never changes what a later ``capture`` returns, and is None when the camera has no frame
+    between its sensing ones (a replay of recorded frames).
+    """
 
     def capture(self) -> Frame: ...
+
+    def preview(self) -> Frame | None: ...
 
     def close(self) -> None: ...
 

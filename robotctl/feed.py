@@ -5,7 +5,11 @@ Three parties:
 * the **control thread** calls :meth:`ViewFeed.offer` once per step with the step's record, the
   frame it sensed and the executing policy: one tuple into a latest-wins slot (a reference
   assignment, and an event set while a view is watching). Nothing is copied, encoded, queued or
-  waited for; a slot nobody encodes is replaced by the next step's.
+  waited for; a slot nobody encodes is replaced by the next step's. While a view watches, the
+  env's timed holds are sliced (:mod:`robotctl.motion`) and :meth:`ViewFeed.previews` takes a
+  preview frame between slices, at most one per ``min_period_s``: the camera shows the robot
+  moving, not only once per step. That capture is the control thread's one cost of a view (a
+  simulated render, about 1 ms; a live camera's next frame), in time it would spend asleep.
 * the **feed thread** (:meth:`ViewFeed.start`) encodes the newest slot (the frame tinted by the
   classifier, as JPEG; Q over a small grid of the action square; the wires) into JSON, at most
   once per :data:`MIN_PERIOD_S`, and only while a view has asked within :data:`WATCH_S`: with
@@ -18,7 +22,9 @@ Three parties:
   (:class:`robotctl.control.RawJSON`), so answering costs a copy, not an encoding.
 
 The encoding reads only the frame (cameras never write a frame after capturing it), the frozen
-policy snapshot (safe from any thread) and the record (frozen).
+policy snapshot (safe from any thread) and the record (frozen). A snapshot pairs the latest
+decision (``seq``: state, action, Q) with the newest frame (``frame_seq``): the frame a step
+sensed, with the centroids its state was made of, or a preview (``live``), classified here.
 """
 
 from __future__ import annotations
@@ -37,17 +43,18 @@ from typing import Any, NamedTuple
 import cv2
 import numpy as np
 
-from drivers.base import Frame
+from drivers.base import Camera, Frame
 from robotctl.control import RawJSON
 from robotctl.learners.base import Policy
 from robotctl.loop import StepRecord
+from robotctl.motion import SLICE_S, HoldWatcher
 from robotctl.vision import ColourClassifier
 
 log = logging.getLogger(__name__)
 
-MIN_PERIOD_S = 0.08
-"""Fewest seconds between two encodings (at most 12.5 a second; a page polling every 0.1 s
-gets a new frame at every poll)."""
+MIN_PERIOD_S = SLICE_S
+"""Fewest seconds between two encodings, one per slice of a watched hold (at most 12.5 a
+second; a page polling every 0.09 s gets a new frame at most polls)."""
 WATCH_S = 2.0
 """A view that has not asked for this long is gone: the feed stops encoding."""
 HOLDOFF_S = 0.005
@@ -56,6 +63,9 @@ FRESH_WAIT_S = 0.25
 """Longest the feed waits for a fresh hand-over once its period is over."""
 NICE = 10
 """Linux: how much nicer than the control thread the feed thread runs."""
+PREVIEW_SLACK = 0.9
+"""Previews come at most every ``PREVIEW_SLACK * min_period_s``, so that slices of the default
+period, give or take the clock's jitter, each get one."""
 GRID = 21
 """Points per axis of the value grid over [-1, 1]^2."""
 QVGA = (320, 240)
@@ -89,12 +99,19 @@ def _point(p: tuple[float, float] | None) -> list[float] | None:
 
 
 class _Sensed(NamedTuple):
-    """What a step sensed at its end: the frame and what the task measured in it."""
+    """What a step sensed at its end: what the task measured."""
 
     episode: int
     step: int
-    frame: Frame | None
     info: dict
+
+
+class _Shown(NamedTuple):
+    """The newest frame: a step's sensing (its detections) or a preview (detections None)."""
+
+    seq: int
+    frame: Frame
+    detections: dict | None
 
 
 class _Slot(NamedTuple):
@@ -141,6 +158,12 @@ class ViewFeed:
         self._seq = 0
         self._slot: _Slot | None = None
         self._sensed: _Sensed | None = None
+        self._frame_seq = 0
+        self._shown: _Shown | None = None
+        self._previewed_at = -math.inf  # control thread: time.monotonic() of the last preview
+        self._decision: dict[str, Any] = {}
+        self._picture: dict[str, Any] = _NO_PICTURE
+        self.encoded_frame_seq = -1
         self._watched = False  # a view asked within WATCH_S (read by the control thread)
         self._asked_at = -math.inf
         self._wake = threading.Event()
@@ -154,13 +177,15 @@ class ViewFeed:
     def offer(self, record: StepRecord, frame: Frame | None, policy: Policy) -> None:
         """Hand over the latest step (control thread): reference assignments, never waits.
 
-        A decision pairs what a step sensed (``frame``, the record's detections) with the next
-        step, which acted on it: its state, its action, random or greedy, and the policy that
-        chose it (``record.policy``, else ``policy``). The first step of an episode acted on
-        the reset's sensing, which no hook sees: it makes no decision to show.
+        A decision pairs what a step sensed (the record's distance) with the next step, which
+        acted on it: its state, its action, random or greedy, and the policy that chose it
+        (``record.policy``, else ``policy``). The first step of an episode acted on the
+        reset's sensing, which no hook sees: it makes no decision to show. ``frame`` (with the
+        record's detections) becomes the newest frame to show.
         """
-        previous, self._sensed = self._sensed, _Sensed(record.episode, record.step, frame,
-                                                        record.info)
+        previous, self._sensed = self._sensed, _Sensed(record.episode, record.step, record.info)
+        if frame is not None:
+            self._show(frame, record.info.get("detections", {}))
         if (previous is None or previous.episode != record.episode
                 or previous.step != record.step - 1):
             return
@@ -169,6 +194,15 @@ class ViewFeed:
         self._slot = _Slot(self._seq, previous, record, chose)
         if self._watched:
             self._wake.set()
+
+    def previews(self, camera: Camera) -> HoldWatcher:
+        """What the env's :class:`~robotctl.motion.Motion` calls between the slices of a hold:
+        while a view watches, a preview from ``camera`` at most every ``min_period_s``."""
+        return _Previews(self, camera)
+
+    def _show(self, frame: Frame, detections: dict | None) -> None:
+        self._frame_seq += 1
+        self._shown = _Shown(self._frame_seq, frame, detections)
 
     # -- the server thread ----------------------------------------------------------------------
     def snapshot(self) -> RawJSON | None:
@@ -223,47 +257,63 @@ class ViewFeed:
                 # hands nothing over: then go on after FRESH_WAIT_S)
                 if self._stopping.wait(early):
                     return
-                self._wake.clear()
-                self._wake.wait(FRESH_WAIT_S)
+                shown = self._shown
+                if shown is None or shown.detections is not None or (
+                        shown.seq == self.encoded_frame_seq):  # no live frame waiting
+                    self._wake.clear()
+                    self._wake.wait(FRESH_WAIT_S)
             if self._stopping.wait(self.holdoff_s):
                 return
-            slot = self._slot
-            if slot is None or slot.seq == self.encoded_seq:
+            slot, shown = self._slot, self._shown
+            if slot is None or (slot.seq == self.encoded_seq and (
+                    shown is None or shown.seq == self.encoded_frame_seq)):
                 continue
             last = time.monotonic()
             try:
-                self.publish(slot)
+                self.publish()
             except Exception:  # a view must never take the robot down: log, go on
                 log.exception("the view feed could not encode step %d", slot.seq)
 
-    def publish(self, slot: _Slot | None = None) -> None:
-        """Encode ``slot`` (default the latest) as the answer to the next snapshot."""
-        slot = slot if slot is not None else self._slot
+    def publish(self) -> None:
+        """Encode the latest decision and the newest frame as the answer to the next snapshot
+        (nothing before the first decision); each part is encoded again only when it is new."""
+        slot, shown = self._slot, self._shown
         if slot is None:
             return
-        self._encoded = RawJSON(json.dumps(self.encode(slot), allow_nan=False))
-        self.encoded_seq = slot.seq
+        if slot.seq != self.encoded_seq:
+            self._decision = self.encode(slot)
+            self.encoded_seq = slot.seq
+        if shown is not None and shown.seq != self.encoded_frame_seq:
+            self._picture = self.picture(shown)
+            self.encoded_frame_seq = shown.seq
+        self._encoded = RawJSON(json.dumps({**self._decision, **self._picture}, allow_nan=False))
         self.encodings += 1
 
     def encode(self, slot: _Slot) -> dict[str, Any]:
-        """One decision as the ``view`` field of a snapshot answer (robotctl/control.py): the
-        frame sensed, the state made of it, the action taken in it, Q at that state."""
+        """One decision's part of the ``view`` field of a snapshot answer (robotctl/control.py):
+        the state, the action taken in it, Q at that state."""
         r, sensed = slot.record, slot.sensed
         e = r.experience
         state = np.asarray(e.state, dtype=float)
-        info = sensed.info
-        view: dict[str, Any] = {
+        return {
             "seq": slot.seq, "episode": r.episode, "step": r.step,
             "state": [_finite(x) for x in state],
             "action": [_finite(x, 3) for x in e.action],
             "random": bool(r.explored), "explore_p": _finite(r.explore_p, 3),
-            "distance": _finite(info.get("distance", math.nan)),
-            "centroids": {k: _point(v) for k, v in info.get("detections", {}).items()},
+            "distance": _finite(sensed.info.get("distance", math.nan)),
             "colours": {k: "#{:02x}{:02x}{:02x}".format(*c) for k, c in self.colours.items()},
-            "frame": self._image(sensed.frame) if sensed.frame is not None else None,
             "value": self._value(slot.policy, state) if len(e.action) == 2 else None,
         }
-        return view
+
+    def picture(self, shown: _Shown) -> dict[str, Any]:
+        """The newest frame's part: the tinted JPEG and the centroids in it (a preview's found
+        here by the classifier, a sensing frame's those its state was made of)."""
+        detections = shown.detections
+        if detections is None:
+            detections = self.classifier.centroids(shown.frame) if self.classifier else {}
+        return {"frame_seq": shown.seq, "live": shown.detections is None,
+                "centroids": {k: _point(v) for k, v in detections.items()},
+                "frame": self._image(shown.frame)}
 
     def _image(self, frame: Frame) -> dict[str, Any]:
         """The frame as JPEG, classified pixels tinted: OpenCV calls on whole images (they
@@ -315,3 +365,35 @@ class ViewFeed:
         return {"n": self.grid, "lo": -1.0, "hi": 1.0, "q": grid,
                 "greedy": None if best is None else [_finite(x, 3) for x in best],
                 "wires": wire_rows}
+
+
+_NO_PICTURE: dict[str, Any] = {"frame_seq": None, "live": False, "centroids": {}, "frame": None}
+"""The picture part of a run without a camera (or before its first frame)."""
+
+
+class _Previews:
+    """:meth:`ViewFeed.previews`: the control thread's side of the live frames."""
+
+    def __init__(self, feed: ViewFeed, camera: Camera) -> None:
+        self.feed, self.camera = feed, camera
+        self.failed = False
+
+    def watching(self) -> bool:
+        return self.feed._watched and not self.failed
+
+    def between(self) -> None:
+        feed = self.feed
+        now = time.monotonic()
+        if not feed._watched or self.failed or (
+                now - feed._previewed_at < PREVIEW_SLACK * feed.min_period_s):
+            return
+        feed._previewed_at = now
+        try:
+            frame = self.camera.preview()
+        except Exception as e:  # the view's problem, not the robot's: the next capture tells
+            self.failed = True
+            log.warning("no more live frames for the view: %s", e)
+            return
+        if frame is not None:
+            feed._show(frame, None)
+            feed._wake.set()

@@ -86,6 +86,8 @@ class LiveRun:
                 if self.feed is not None:
                     self.feed.stop()
                 self.feed = ViewFeed(run.env.classifier).start()
+            if run.env.camera is not None:  # live frames while the robot moves
+                run.env.motion.watcher = self.feed.previews(run.env.camera)
             self._results, self._evaluation = run.results, run.evaluation
         self._run = run
 

@@ -5,6 +5,12 @@ timed wheels (:meth:`Motion.drive`) or a move completed by odometry (:meth:`Moti
 It never stops or senses for the step itself: :class:`robotctl.env.RobotEnv` stops the motors,
 waits the settle time and only then senses, in one place, whatever the task did.
 
+While a view watches, a timed move's hold is cut into slices of :data:`SLICE_S` and
+:meth:`HoldWatcher.between` of :attr:`Motion.watcher` is called between them (the env takes a
+preview frame there): the wheel command and the hold's length stay the same, and no call comes
+within a slice of the hold's end. A move completed by odometry gets no calls: one would delay
+its stop.
+
 :attr:`Motion.command_times` keeps when each move's wheel command went out (``time.monotonic()``
 after the driver's ``set_wheels`` returned), so a profiler can tell how old the sensing was that
 the command was chosen from (``robotctl profile``).
@@ -15,10 +21,27 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
+from typing import Protocol
 
 from drivers.base import Driver, Sensors
 from robotctl.clock import Clock
 from robotctl.errors import DriverTimeout
+
+
+class HoldWatcher(Protocol):
+    """Something that wants the moments of a timed hold (see the module docstring)."""
+
+    def watching(self) -> bool:
+        """Slice the hold starting now."""
+        ...
+
+    def between(self) -> None:
+        """Called between two slices; quick (well under :data:`SLICE_S`)."""
+        ...
+
+
+SLICE_S = 0.08
+"""Longest slice of a watched hold, s on the motion's clock (previews at up to 12.5 a second)."""
 
 
 class Motion:
@@ -28,6 +51,7 @@ class Motion:
         command_times: ``time.monotonic()`` of the last ``KEPT_COMMANDS`` (64) moves' wheel
             commands, s, oldest first: each taken when ``set_wheels`` returned (the command
             sent; acknowledged too on links that acknowledge).
+        watcher: slices timed holds while it watches (a view's live frames); None: never.
     """
 
     KEPT_COMMANDS = 64
@@ -35,6 +59,8 @@ class Motion:
     def __init__(self, driver: Driver, clock: Clock) -> None:
         self.driver, self.clock = driver, clock
         self.command_times: deque[float] = deque(maxlen=self.KEPT_COMMANDS)
+        self.watcher: HoldWatcher | None = None
+        self._between_s = 0.0  # wall time the watcher's latest call took, s
 
     @property
     def commanded_at(self) -> float | None:
@@ -48,7 +74,22 @@ class Motion:
     def drive(self, left: float, right: float, seconds: float) -> None:
         """Hold normalised wheel speeds (each in [-1, 1]) for ``seconds`` (> 0)."""
         self._command(left, right)
-        self.clock.sleep(seconds)
+        self._hold(seconds)
+
+    def _hold(self, seconds: float) -> None:
+        """Let ``seconds`` pass on the clock; sliced while :attr:`watcher` watches."""
+        watcher = self.watcher
+        if watcher is None or not watcher.watching():
+            self.clock.sleep(seconds)
+            return
+        end = self.clock.now() + seconds
+        # a call gets at least a slice of room before the end, and more if the last one took it
+        while end - self.clock.now() >= 2 * SLICE_S + self._between_s:
+            self.clock.sleep(SLICE_S)
+            t = time.perf_counter()
+            watcher.between()
+            self._between_s = time.perf_counter() - t
+        self.clock.sleep(end - self.clock.now())
 
     def drive_until(
         self,

@@ -188,14 +188,16 @@ class CeilingRenderer:
         """Restart the noise offsets from ``seed`` (the bank stays): per-episode noise streams."""
         self._rng = np.random.default_rng(seed)
 
-    def render(self, pose: tuple[float, float, float], lighting: Lighting | None = None
-               ) -> np.ndarray:
-        """``(H*3//2, W)`` uint8 I420 frame of the ceiling seen from ``pose``."""
+    def render(self, pose: tuple[float, float, float], lighting: Lighting | None = None, *,
+               rng: np.random.Generator | None = None) -> np.ndarray:
+        """``(H*3//2, W)`` uint8 I420 frame of the ceiling seen from ``pose``; the noise offset
+        is drawn from ``rng`` when given (the renderer's own stream is then left untouched)."""
         lighting = self.lighting if lighting is None else lighting
         frame = self._clean(pose, lighting)
         if lighting.noise_std > 0:
             noise = self._noise_bank(lighting.noise_std)
-            start = int(self._rng.integers(0, len(noise) - self._size + 1))
+            rng = self._rng if rng is None else rng
+            start = int(rng.integers(0, len(noise) - self._size + 1))
             noisy = frame.astype(np.int16)
             noisy += noise[start : start + self._size].reshape(frame.shape)
             np.clip(noisy, 0, 255, out=noisy)

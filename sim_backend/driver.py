@@ -3,8 +3,9 @@
 A :class:`SimDriver` is a :class:`~drivers.base.Driver` and also the
 :class:`~drivers.base.Simulation` its ``simulation`` property returns: the world's clock, the
 upward camera, placing the robot, and ground-truth colour samples for calibration. It logs every
-wheel command, sensor read, capture and placement with its simulated time (:attr:`SimDriver.events`)
-so tests can check what happened in which order (the newest :data:`EVENT_LOG_LENGTH`).
+wheel command, sensor read, capture, preview and placement with its simulated time
+(:attr:`SimDriver.events`) so tests can check what happened in which order (the newest
+:data:`EVENT_LOG_LENGTH`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from sim_backend.clock import SimClock
 from sim_backend.scenarios import SCENARIOS, Scenario
 from sim_backend.world import World
 
-EVENT_KINDS = ("wheels", "read", "capture", "place")
+EVENT_KINDS = ("wheels", "read", "capture", "preview", "place")
+PREVIEW_STREAM = 0x5EE  # the previews' noise stream beside the driver's seed
 EVENT_LOG_LENGTH = 10_000  # events kept (the newest): a simulator can run for days
 
 
@@ -45,9 +47,10 @@ class SimEvent:
 class SimCamera:
     """The robot's upward camera: renders the ceiling from the robot's current pose as I420."""
 
-    def __init__(self, driver: SimDriver, renderer: CeilingRenderer) -> None:
+    def __init__(self, driver: SimDriver, renderer: CeilingRenderer, *, seed: int = 0) -> None:
         self._driver = driver
         self.renderer = renderer
+        self._preview_rng = np.random.default_rng([seed, PREVIEW_STREAM])
 
     @property
     def size(self) -> tuple[int, int]:
@@ -58,6 +61,13 @@ class SimCamera:
         world = self._driver.world
         self._driver.log("capture")
         return Frame(self.renderer.render(world.pose), world.time_s)
+
+    def preview(self) -> Frame:
+        """A frame for display, with noise from a stream of its own: taking previews never
+        changes the frames ``capture`` renders, so a run watched gives a run's numbers."""
+        world = self._driver.world
+        self._driver.log("preview")
+        return Frame(self.renderer.render(world.pose, rng=self._preview_rng), world.time_s)
 
     def close(self) -> None:
         """Nothing to release."""
@@ -91,7 +101,7 @@ class SimDriver(Driver):
         renderer = CeilingRenderer(
             scenario.camera, scenario.patches, lighting=Lighting(noise_std=noise_std), seed=seed
         )
-        self._camera = SimCamera(self, renderer)
+        self._camera = SimCamera(self, renderer, seed=seed)
         self._clock = SimClock(self.world, realtime=realtime)
 
     # -- Driver -------------------------------------------------------------------------------

@@ -59,6 +59,7 @@ def test_a_png_folder_replays_exactly_in_name_order(tmp_path: Path) -> None:
     (tmp_path / "notes.txt").write_text("not a frame")
     with ReplayCamera(tmp_path) as cam:
         for i, bgr in enumerate(frames):
+            assert cam.preview() is None  # a view's live frame never uses up a recorded one
             frame = cam.capture()
             assert isinstance(frame, Frame) and frame.data.shape == (H * 3 // 2, W)
             assert np.array_equal(frame.data, i420(bgr))

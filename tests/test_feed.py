@@ -16,6 +16,7 @@ from robotctl.learners import make_learner
 from robotctl.learners.base import Experience
 from robotctl.loop import StepRecord
 from robotctl.vision import ColourClassifier
+from tests.test_env import make_env
 
 
 def record(state, action=(0.2, -0.4), detections=None, explored=True, step=3) -> StepRecord:
@@ -130,3 +131,48 @@ def test_the_random_policy_is_not_asked_for_a_greedy_action_from_the_server_thre
     value = json.loads(feed.snapshot())["value"]
     assert learner.rng.bit_generator.state == before  # the control thread's stream untouched
     assert value["greedy"] is None and value["wires"] is None  # it values every action alike
+
+
+def test_live_frames_while_the_robot_moves_change_nothing_it_senses():
+    """A watched run takes previews between the slices of every hold; its states, rewards,
+    sensing frames, wheel commands and hold lengths are those of the same run unwatched."""
+    actions = ([0.8, 0.3], [-0.5, 0.5], [1.0, 1.0])
+
+    def run(watched: bool):
+        with open_driver("sim://centre?seed=1") as driver:
+            env = make_env(driver, action_s=0.5)
+            feed = ViewFeed(env.classifier, min_period_s=0.0)
+            if watched:
+                feed.snapshot()  # a view asks: the feed watches
+            env.motion.watcher = feed.previews(env.camera)
+            policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
+            state, info = env.reset()
+            sensed = []
+            for step, action in enumerate(actions):
+                state, reward, *_, info = env.step(np.array(action))
+                sensed.append((state.tolist(), reward, env.last_frame.data.tobytes()))
+                feed.offer(record(state.tolist(), action, info["detections"], step=step),
+                           env.last_frame, policy)
+            env.step(np.array([0.6, -0.6]))  # moves the patch: previews newer than any decision
+            feed.publish()
+            return sensed, list(driver.events), driver.commands, feed
+
+    plain, plain_events, plain_commands, unwatched = run(False)
+    live, events, commands, feed = run(True)
+    assert live == plain and commands == plain_commands
+    assert [e for e in events if e.kind != "preview"] == plain_events
+    assert not any(e.kind == "preview" for e in plain_events)
+    assert json.loads(unwatched.snapshot())["live"] is False  # the last step's sensing
+    # previews come only while a wheel command is held, never within a slice of its stop
+    held = []
+    for i, e in enumerate(events):
+        if e.kind == "preview":
+            command = next(c for c in reversed(events[:i]) if c.kind == "wheels")
+            stop = next(c for c in events[i:] if c.kind == "wheels")
+            assert command.wheels != (0.0, 0.0) and stop.wheels == (0.0, 0.0)
+            assert stop.time_s - e.time_s >= 0.08 - 1e-9
+            held.append(command.time_s)
+    assert [held.count(t) for t in sorted(set(held))] == [5] * (len(actions) + 1)
+    view = json.loads(feed.snapshot())
+    assert view["live"] is True and view["seq"] == len(actions) - 1
+    assert view["frame_seq"] > len(actions) and view["centroids"]["red"] is not None

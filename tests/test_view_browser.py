@@ -26,7 +26,7 @@ CONFIG = """
 episodes = 100000
 clock = "realtime"
 [loop]
-action_time_s = 0.02
+action_time_s = 0.5
 [centre]
 steps_per_episode = 400
 """
@@ -47,7 +47,8 @@ def steady_snapshot(d: Daemon) -> dict:
     while True:
         time.sleep(0.5)
         now = request(d.socket, "snapshot")["view"]
-        if now is not None and last is not None and now["seq"] == last["seq"]:
+        if now is not None and last is not None and (now["seq"], now["frame_seq"]) == (
+                last["seq"], last["frame_seq"]):
             return now
         assert time.monotonic() < deadline, "the view kept changing while paused"
         last = now
@@ -97,8 +98,8 @@ async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> float:
         await asyncio.sleep(2.0)
         second, drawn1 = await page.js(digest)
         assert first != second, "the camera image did not change in 2 s"
-        fps = (drawn1 - drawn0) / 2.0
-        assert fps >= 3, f"only {fps:.1f} frames per second drawn"
+        fps = (drawn1 - drawn0) / 2.0  # at 0.5 s actions: live frames between the steps
+        assert fps >= 5, f"only {fps:.1f} frames per second drawn"
 
         # -- pause: robotctl ctl status says paused -----------------------------------------
         await page.click("#btn-pause")
@@ -112,8 +113,8 @@ async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> float:
         # -- the overlay marks the patch where the daemon says it is, for the same frame ------
         snap = steady_snapshot(d)
         drawn = await page.wait_js(
-            f"(v => v && v.seq === {snap['seq']} && v)(window.robotctlView.lastDrawn)",
-            what=f"frame {snap['seq']} drawn")
+            f"(v => v && v.frameSeq === {snap['frame_seq']} && v)(window.robotctlView.lastDrawn)",
+            what=f"frame {snap['frame_seq']} drawn")
         (x, y), (px, py) = snap["centroids"]["red"], drawn["centroids"]["red"]
         assert abs(x - px) <= 2 and abs(y - py) <= 2, (snap["centroids"], drawn["centroids"])
         # ... and in the pixels: the marker's colour at the centroid, in a screenshot

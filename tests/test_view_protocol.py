@@ -28,7 +28,7 @@ def test_snapshot_and_episodes_on_a_running_daemon(tmp_path):
         assert snap["ok"] and snap["state"] == "running" and snap["link"] == "connected"
         view = snap["view"]
         assert {"seq", "episode", "step", "state", "action", "random", "centroids", "frame",
-                "value"} <= set(view)
+                "frame_seq", "live", "value"} <= set(view)
         image = cv2.imdecode(np.frombuffer(base64.b64decode(view["frame"]["jpeg"]), np.uint8),
                              cv2.IMREAD_COLOR)
         assert image.shape == (240, 320, 3)
@@ -41,7 +41,8 @@ def test_snapshot_and_episodes_on_a_running_daemon(tmp_path):
         time.sleep(0.6)  # the feed encodes the last decision before the pause
         held = d.ctl("snapshot")["view"]
         time.sleep(0.2)
-        assert d.ctl("snapshot")["view"]["seq"] == held["seq"]  # no step, no new frame
+        again = d.ctl("snapshot")["view"]
+        assert (again["seq"], again["frame_seq"]) == (held["seq"], held["frame_seq"])  # no step
         d.ctl("resume")
 
         episodes = request(d.socket, "episodes", since=0)

@@ -88,6 +88,10 @@ class _Camera(ABC):
             raise DriverError(f"{self.name}: camera is closed")
         return self._capture()
 
+    def preview(self) -> Frame | None:
+        """A frame for display between sensings: a live camera's next frame."""
+        return self.capture()
+
     def close(self) -> None:
         """Release the device or file. Safe to call twice."""
         if not self._closed:
@@ -284,6 +288,10 @@ class ReplayCamera(_Camera):
         frame = Frame(data, self.delivered / self.fps)
         self.delivered += 1
         return frame
+
+    def preview(self) -> None:
+        """None: a recording has no frames between the ones it delivers to ``capture``."""
+        return None
 
     def _close(self) -> None:
         if self._video is not None:

@@ -1,7 +1,9 @@
 // robotctl view: polls the view server (same origin) and draws what the daemon publishes.
 // No external assets, no inline script (the server's Content-Security-Policy forbids both).
-// window.robotctlView exposes what was drawn, for tests: lastDrawn {seq, centroids, marks,
-// canvas}, framesDrawn, fps, lastAnswer (the daemon's answer to the last button).
+// window.robotctlView exposes what was drawn, for tests: lastDrawn {seq, frameSeq, live,
+// centroids, marks, canvas}, framesDrawn, fps, lastAnswer (the daemon's answer to the last
+// button). A snapshot's frame (frame_seq) is newer than its decision (seq) while the robot
+// moves: "live" frames are taken during the action, the others are a step's sensing.
 "use strict";
 
 (() => {
@@ -95,12 +97,15 @@
     }
     ctx.font = "12px sans-serif";
     ctx.fillStyle = "rgba(255,255,255,0.85)";
-    ctx.fillText(`frame ${v.seq}  episode ${v.episode + 1} step ${v.step + 1}`, 8, canvas.height - 8);
+    const kind = v.live ? "live" : "sensed";
+    ctx.fillText(`frame ${v.frame_seq} (${kind})  episode ${v.episode + 1} step ${v.step + 1}`,
+      8, canvas.height - 8);
     view.lastDrawn = {
-      seq: v.seq, centroids: v.centroids, marks, canvas: [canvas.width, canvas.height],
+      seq: v.seq, frameSeq: v.frame_seq, live: v.live, centroids: v.centroids, marks,
+      canvas: [canvas.width, canvas.height],
       source: [sw, sh], at: performance.now(),
     };
-    canvas.dataset.seq = String(v.seq);
+    canvas.dataset.frameSeq = String(v.frame_seq);
     view.framesDrawn += 1;
     const now = performance.now();
     frameTimes.push(now);
@@ -118,7 +123,7 @@
 
   async function showFrame(v) {
     if (drawing || !v.frame || !v.frame.jpeg) return;
-    if (view.lastDrawn && view.lastDrawn.seq === v.seq) return;
+    if (view.lastDrawn && view.lastDrawn.frameSeq === v.frame_seq) return;
     drawing = true;
     try {
       const img = new Image();
