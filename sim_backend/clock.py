@@ -8,6 +8,8 @@ import time
 from sim_backend.world import World
 
 _NS = 1_000_000_000
+CATCH_UP_S = 0.5
+"""Realtime: the most lateness, s, a sleep shorter than this makes up (see SimClock)."""
 
 
 class SimClock:
@@ -29,7 +31,11 @@ class SimClock:
     the CPU allows); with ``realtime=True`` it also waits until the time asked has passed on the
     wall clock since the previous deadline, so background threads get the time they would have on
     a robot. The first deadline starts at the first ``sleep``, not when the clock is made: the time
-    spent building a driver (renderer, camera) is not taken out of its first action.
+    spent building a driver (renderer, camera) is not taken out of its first action. A caller
+    that comes late catches up (shorter waits) by up to the sleep's length or
+    :data:`CATCH_UP_S`, whichever is longer, so that a 0.5 s hold sleeps its wall time whether it
+    is one sleep or a view's 80 ms slices (robotctl.motion); time lost beyond that (a pause, a
+    stopped process) is not made up in a burst of short waits.
     """
 
     def __init__(self, world: World, *, realtime: bool = False) -> None:
@@ -61,8 +67,9 @@ class SimClock:
         if due > self.world.ticks:
             self.world.step(due - self.world.ticks)
         if self._deadline is not None:
-            # never more than one sleep behind: a late caller does not get a burst of short waits
-            self._deadline = max(self._deadline + seconds, time.monotonic() - seconds)
+            # a late caller catches up, by at most a sleep or CATCH_UP_S, whichever is longer
+            behind = max(seconds, CATCH_UP_S)
+            self._deadline = max(self._deadline + seconds, time.monotonic() - behind)
             remaining = self._deadline - time.monotonic()
             if remaining > 0:
                 time.sleep(remaining)

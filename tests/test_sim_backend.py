@@ -10,6 +10,7 @@ import pytest
 
 from drivers import DriverError, open_driver
 from robotctl.errors import ConfigError
+from sim_backend import clock as clock_module
 from sim_backend.clock import SimClock
 from sim_backend.robots import THYMIO2
 from sim_backend.world import World
@@ -163,6 +164,33 @@ def test_realtime_deadline_starts_at_the_first_sleep_not_at_creation():
         clock.sleep(0.1)
     assert time.monotonic() - t0 >= 0.3 - 0.002  # time.sleep never returns early
     assert clock.now() == pytest.approx(0.3)
+
+
+def test_a_late_realtime_caller_catches_up_within_a_sliced_hold(monkeypatch):
+    # fake wall time: a 0.5 s hold slept as 80 ms slices (a watched view), 0.2 s late to start,
+    # ends 0.5 s after its deadline began, as one 0.5 s sleep does; of a 2 s stall 0.5 s is
+    # made up (CATCH_UP_S), no more: then the holds wait their whole length again
+    wall = [100.0]
+    monkeypatch.setattr(clock_module.time, "monotonic", lambda: wall[0])
+    monkeypatch.setattr(clock_module.time, "sleep", lambda s: wall.__setitem__(0, wall[0] + s))
+    clock = SimClock(world(), realtime=True)
+
+    def hold() -> None:
+        for _ in range(6):
+            clock.sleep(0.08)
+        clock.sleep(0.02)
+
+    clock.sleep(0.02)  # the first deadline: 100.02
+    wall[0] += 0.2
+    hold()
+    assert wall[0] == pytest.approx(100.52)
+    wall[0] += 2.0
+    hold()
+    assert wall[0] == pytest.approx(102.52)  # 0.42 s of the stall made up by this hold,
+    hold()
+    assert wall[0] == pytest.approx(102.94)  # 0.08 s by the next: 0.5 s in all
+    hold()
+    assert wall[0] == pytest.approx(103.44)  # and no more
 
 
 def test_realtime_clock_waits_wall_time_after_a_pause_since_opening():
