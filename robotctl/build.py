@@ -40,7 +40,7 @@ from robotctl.learners import Learner, load_checkpoint, make_learner
 from robotctl.learning import LearnerThread
 from robotctl.loop import Controller, EpisodeResult, StepRecord
 from robotctl.store import RunDirectory, RunStore
-from robotctl.tasks import CentreTask, Task
+from robotctl.tasks import CentreTask, CorridorTask, Task
 from robotctl.vision import ColourClassifier
 
 log = logging.getLogger(__name__)
@@ -71,11 +71,71 @@ def make_task(config: RunConfig, image_size: tuple[int, int]) -> Task:
     """The task ``config.run.task`` names."""
     if config.run.task == "centre":
         return CentreTask(config.centre, image_size, config.loop.action_time_s)
+    if config.run.task == "corridor":
+        return CorridorTask(config.corridor)
     raise ConfigError(f"run.task: unknown task {config.run.task!r}")
 
 
 def _learner_config(config: RunConfig):
-    return {"wirefit": config.wirefit, "raster": config.raster}.get(config.run.learner)
+    return {"wirefit": config.wirefit, "raster": config.raster,
+            "tabular": config.tabular}.get(config.run.learner)
+
+
+def build_env(
+    config: RunConfig, *, resetter: Resetter | None = None, source: str = "config"
+) -> RobotEnv:
+    """The :class:`RobotEnv` of ``config``: the driver, the task, and the camera and colour
+    classifier when the task senses colours (:func:`build` and ``robotctl teleop`` use it).
+
+    The env owns what it opened (``env.close()`` releases it); if a step here fails, whatever
+    was opened is closed again.
+    """
+    spec = config.run
+    with contextlib.ExitStack() as stack:
+        simulated = spec.driver_url.startswith("sim:")
+        if spec.camera == "sim" and not simulated:
+            raise ConfigError(f"{source}: run.camera: 'sim' needs a sim:// driver, got "
+                              f"{spec.driver_url!r}; name a camera (opencv:0, picamera2, "
+                              "replay:DIR)")
+        if not spec.classifier and spec.camera != "sim":
+            raise ConfigError(f"{source}: run.classifier: a real camera needs a colour "
+                              "classifier file (make one with robotctl calibrate)")
+        classifier = ColourClassifier.load(Path(spec.classifier)) if spec.classifier else None
+        task = make_task(config, spec.image_size)  # checked before the link is opened
+        sim_options = {"realtime": spec.clock == "realtime"} if simulated else {}
+        driver = stack.enter_context(open_driver(spec.driver_url, **sim_options))
+        sim = driver.simulation
+        camera: Camera | None = None
+        if task.senses.colours:
+            if sim is not None and spec.camera == "sim":
+                camera, image_size = sim.camera, sim.camera.size
+            else:
+                from robotctl.vision.cameras import open_camera
+
+                image_size = spec.image_size
+                # a replay loops: a run outlasts any recording
+                camera = stack.enter_context(open_camera(
+                    spec.camera, width=image_size[0], height=image_size[1], loop=True))
+            task = make_task(config, image_size)
+            if classifier is None:
+                classifier = ColourClassifier.fit(sim.calibration_samples())
+            unknown = [c for c in task.senses.colours if c not in classifier.names]
+            if unknown:
+                raise ConfigError(f"{source}: {spec.task}.colour: {unknown[0]!r} is not a colour "
+                                  f"the classifier knows ({', '.join(classifier.names)})")
+        if isinstance(task, CorridorTask) and task.goal_scan is None:
+            if sim is None:
+                raise ConfigError(f"{source}: corridor.goal_scan: a real robot needs the stored "
+                                  "goal scan (a JSON list of ranges, m)")
+            task.capture_goal(driver, sim)
+        env = RobotEnv(
+            driver=driver, task=task,
+            clock=sim.clock if sim is not None else RealClock(),
+            resetter=SimResetter(sim) if sim is not None else (resetter or PromptResetter()),
+            camera=camera, classifier=classifier, config=config.loop, seed=spec.seed,
+        )
+        stack.pop_all()
+        return env
 
 
 def _first_difference(a: object, b: object, where: str = "") -> str:
@@ -290,42 +350,8 @@ def build(
                 store = stack.enter_context(RunStore.create(
                     directory.db_path, config=config.to_json(), seed=spec.seed,
                     versions=versions()))
-        simulated = spec.driver_url.startswith("sim:")
-        if spec.camera == "sim" and not simulated:
-            raise ConfigError(f"{source}: run.camera: 'sim' needs a sim:// driver, got "
-                              f"{spec.driver_url!r}; name a camera (opencv:0, picamera2, "
-                              "replay:DIR)")
-        if not spec.classifier and spec.camera != "sim":
-            raise ConfigError(f"{source}: run.classifier: a real camera needs a colour "
-                              "classifier file (make one with robotctl calibrate)")
-        classifier = ColourClassifier.load(Path(spec.classifier)) if spec.classifier else None
-
-        sim_options = {"realtime": spec.clock == "realtime"} if simulated else {}
-        driver = stack.enter_context(open_driver(spec.driver_url, **sim_options))
-        sim = driver.simulation
-        camera: Camera | None = None
-        if sim is not None and spec.camera == "sim":
-            camera, image_size = sim.camera, sim.camera.size
-        else:
-            from robotctl.vision.cameras import open_camera
-
-            image_size = spec.image_size
-            # a replay loops: a run outlasts any recording
-            camera = stack.enter_context(
-                open_camera(spec.camera, width=image_size[0], height=image_size[1], loop=True))
-        if classifier is None:
-            classifier = ColourClassifier.fit(sim.calibration_samples())
-        task = make_task(config, image_size)
-        unknown = [c for c in task.senses.colours if c not in classifier.names]
-        if unknown:
-            raise ConfigError(f"{source}: {spec.task}.colour: {unknown[0]!r} is not a colour the "
-                              f"classifier knows ({', '.join(classifier.names)})")
-        env = RobotEnv(
-            driver=driver, task=task,
-            clock=sim.clock if sim is not None else RealClock(),
-            resetter=SimResetter(sim) if sim is not None else (resetter or PromptResetter()),
-            camera=camera, classifier=classifier, config=config.loop, seed=spec.seed,
-        )
+        env = stack.enter_context(build_env(config, resetter=resetter, source=source))
+        task = env.task
         if checkpoint is not None:
             learner = load_checkpoint(checkpoint)
             if learner.kind != spec.learner:
@@ -334,13 +360,15 @@ def build(
         else:
             learner = make_learner(spec.learner, state_dim=task.state_dim,
                                    action_dim=task.action_dim, config=_learner_config(config),
-                                   seed=seeding.integer(spec.seed, "learner"))
+                                   seed=seeding.integer(spec.seed, "learner"),
+                                   action_mask=task.deds.allowed_table if task.deds else None)
         # The random baseline acts uniformly at random by itself: nothing to explore on top.
         explore = ExploreConfig(mode="none") if spec.learner == "random" else config.explore
         thread = LearnerThread(learner, lockstep=spec.clock == "lockstep")
         hooks = [_recorder(store, env)] if store is not None else []
         controller = Controller(env=env, learner=thread,
-                                explorer=make_explorer(explore, learner=spec.learner),
+                                explorer=make_explorer(explore, learner=spec.learner,
+                                                       task=task),
                                 seed=spec.seed, hooks=hooks)
         return Run(config, env, learner, thread, controller, directory, store, results=results,
                    previous=previous, evaluated=evaluated,

@@ -19,7 +19,7 @@ from robotctl.errors import RobotctlError
 
 COMMANDS = (
     "sim", "run", "ctl", "view", "profile", "calibrate", "plot", "drive", "sensors", "record",
-    "evaluate", "tune",
+    "evaluate", "tune", "teleop", "experiment",
 )
 
 log = logging.getLogger("robotctl")

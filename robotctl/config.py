@@ -32,9 +32,11 @@ from robotctl.errors import ConfigError
 from robotctl.explore import ExploreConfig
 from robotctl.learners import LEARNERS
 from robotctl.learners.table import RasterConfig
+from robotctl.learners.tabular import TabularConfig
 from robotctl.learners.wirefit import WireFitConfig
 from robotctl.tasks import TASKS
 from robotctl.tasks.centre import CentreConfig
+from robotctl.tasks.corridor import CorridorConfig
 
 CLOCKS = ("lockstep", "realtime")
 
@@ -141,8 +143,10 @@ class RunConfig:
     run: RunSpec = field(default_factory=RunSpec)
     loop: LoopConfig = field(default_factory=LoopConfig)
     centre: CentreConfig = field(default_factory=CentreConfig)
+    corridor: CorridorConfig = field(default_factory=CorridorConfig)
     wirefit: WireFitConfig = field(default_factory=WireFitConfig)
     raster: RasterConfig = field(default_factory=RasterConfig)
+    tabular: TabularConfig = field(default_factory=TabularConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
 
@@ -166,6 +170,8 @@ def _convert(value: Any, kind: Any, where: str) -> Any:
             except ConfigError as e:
                 errors.append(str(e))
         raise ConfigError(errors[-1])
+    if dataclasses.is_dataclass(kind):
+        return from_mapping(kind, value, where.split(": ")[0], where.partition(": ")[2])
     if kind is type(None):
         if value is not None:
             raise ConfigError(f"{where}: expected nothing, got {value!r}")

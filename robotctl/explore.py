@@ -10,6 +10,13 @@ Modes:
   of ``n``. The printed eq. 28 has no minus sign; with it ``p`` falls as the wires spread, which is
   what the seed describes. With one wire ``S = 0`` and every action is random.
 * ``"none"``: always greedy.
+* ``"supervised"`` (seeds 001/002, discrete tasks with the tabular learner): with probability
+  ``p_supervisor`` the supervisor table's action for the state (:mod:`robotctl.supervisor`),
+  otherwise epsilon-greedy as in "epsilon" mode, a random action being uniform over the actions
+  the state allows. Masking applies to every source: the greedy action is the best allowed one,
+  and a supervisor suggestion the state masks (a hand-edited table) is not executed: the step
+  falls through to epsilon-greedy, as if the supervisor had not acted. The learner learns from
+  every executed action whichever source chose it (off-policy).
 
 In "epsilon" mode ``epsilon`` can fade: with ``decay_episodes`` > 0 it falls linearly from
 ``epsilon`` in episode 0 to ``epsilon_min`` in episode ``decay_episodes`` and stays there
@@ -24,7 +31,8 @@ mode), so a seeded run replays exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from pathlib import Path
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -32,7 +40,12 @@ from robotctl.checks import finite, require
 from robotctl.errors import ConfigError
 from robotctl.learners.base import Policy
 
-EXPLORE_MODES = ("epsilon", "adaptive", "none")
+if TYPE_CHECKING:
+    from robotctl.tasks.base import Task
+
+EXPLORE_MODES = ("epsilon", "adaptive", "none", "supervised")
+SOURCES = ("greedy", "random", "supervisor")
+"""What chose an action."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +65,11 @@ class ExploreConfig:
     units; 0 draws random actions uniformly over [-1, 1]^d instead."""
     temperature: float = 1.5
     """``T`` of the adaptive rule p = exp(-S / T), > 0, in action units like the spread S."""
+    p_supervisor: float = 0.5
+    """"supervised" mode: probability that the supervisor chooses a step's action, in [0, 1]."""
+    supervisor: str = ""
+    """"supervised" mode: the supervisor table (JSON, ``robotctl teleop --record``); "" is the
+    systematic fill alone."""
 
     def __post_init__(self) -> None:
         checks = [
@@ -63,6 +81,7 @@ class ExploreConfig:
             ("decay_episodes", self.decay_episodes >= 0, "an integer >= 0"),
             ("sigma", finite(self.sigma) and self.sigma >= 0, "a number >= 0"),
             ("temperature", finite(self.temperature) and self.temperature > 0, "a number > 0"),
+            ("p_supervisor", 0 <= self.p_supervisor <= 1, "a probability in [0, 1]"),
         ]
         for name, ok, expected in checks:
             require(name, getattr(self, name), ok, expected)
@@ -78,12 +97,14 @@ def wire_spread(u: np.ndarray, q: np.ndarray) -> float:
 
 
 class Choice(NamedTuple):
-    """What :meth:`Explorer.decide` chose: the action, the probability ``p`` that it would be
-    random, and whether it was (``random``; False: the greedy action)."""
+    """What :meth:`Explorer.choose` chose: the action, the probability ``p`` that it would be
+    random, whether it was (``random``; False: the greedy action), and its ``source`` (one of
+    :data:`SOURCES`)."""
 
     action: np.ndarray
     p: float
     random: bool
+    source: str = "greedy"
 
 
 class Explorer:
@@ -130,23 +151,71 @@ class Explorer:
         if rng.random() >= p:
             return Choice(greedy.copy(), p, False)
         if cfg.sigma == 0:
-            return Choice(rng.uniform(-1.0, 1.0, greedy.shape), p, True)
+            return Choice(rng.uniform(-1.0, 1.0, greedy.shape), p, True, "random")
         return Choice(np.clip(greedy + cfg.sigma * rng.standard_normal(greedy.shape), -1.0, 1.0),
-                      p, True)
+                      p, True, "random")
 
 
-def make_explorer(config: ExploreConfig | None = None, *, learner: str | None = None) -> Explorer:
+class SupervisedExplorer(Explorer):
+    """"supervised" mode (see the module docstring) over a discrete task's actions.
+
+    Args:
+        config: p_supervisor and the epsilon schedule.
+        supervisor: state code -> suggested action code, shape (n_states,).
+        allowed: (n_states, n_actions) bool, the task's action mask.
+    """
+
+    def __init__(self, config: ExploreConfig, supervisor: np.ndarray, allowed: np.ndarray) -> None:
+        super().__init__(config)
+        self.supervisor, self.allowed = supervisor, allowed
+
+    def choose(
+        self, policy: Policy, state: np.ndarray, rng: np.random.Generator, *, episode: int = 0
+    ) -> Choice:
+        from robotctl.tasks.corridor import action_vector
+
+        s = int(np.asarray(state, dtype=float).reshape(-1)[0])
+        allowed = np.flatnonzero(self.allowed[s])
+        epsilon = self.epsilon(episode)
+        p = (1 - self.config.p_supervisor) * epsilon
+        suggested = int(self.supervisor[s])
+        if rng.random() < self.config.p_supervisor and suggested in allowed:
+            return Choice(action_vector(suggested), p, False, "supervisor")
+        if rng.random() < epsilon:
+            return Choice(action_vector(int(rng.choice(allowed))), p, True, "random")
+        return Choice(np.asarray(policy.greedy(state), dtype=float), p, False, "greedy")
+
+
+def make_explorer(
+    config: ExploreConfig | None = None,
+    *,
+    learner: str | None = None,
+    task: Task | None = None,
+) -> Explorer:
     """An explorer for ``config`` (``None``: the defaults).
 
     Args:
         config: the exploration settings.
         learner: the learner's name, if known: "adaptive" with anything but "wirefit" is then
             rejected here, at start-up, instead of at the first :meth:`Explorer.choose`.
+        task: the task; "supervised" mode needs a discrete one (its state layout and mask).
 
     Raises:
-        ConfigError: "adaptive" mode with a learner that has no wires.
+        ConfigError: "adaptive" mode with a learner that has no wires; "supervised" mode
+            without the tabular learner and a discrete task; an unreadable supervisor table.
     """
     config = config if config is not None else ExploreConfig()
     if config.mode == "adaptive" and learner is not None and learner != "wirefit":
         raise ConfigError(f"explore.mode: 'adaptive' needs the wirefit learner, got {learner!r}")
+    if config.mode == "supervised":
+        deds = task.deds if task is not None else None
+        if learner != "tabular" or deds is None:
+            raise ConfigError("explore.mode: 'supervised' needs the tabular learner and a task "
+                              f"with discrete-event states, got {learner!r} and "
+                              f"{task.name if task is not None else None!r}")
+        from robotctl.supervisor import SupervisorTable
+
+        table = (SupervisorTable.load(Path(config.supervisor), deds) if config.supervisor
+                 else SupervisorTable(deds))
+        return SupervisedExplorer(config, table.actions, deds.allowed_table)
     return Explorer(config)

@@ -52,6 +52,7 @@ class StepRecord:
         explored: the action was a random one (False: the policy's greedy action).
         policy: the policy snapshot that chose the action (a reference; frozen).
         evaluation: a greedy evaluation step (nothing offered, ``learned`` is False).
+        source: what chose the action: "greedy", "random" or "supervisor".
     """
 
     episode: int
@@ -65,6 +66,7 @@ class StepRecord:
     explored: bool = False
     policy: Policy | None = None
     evaluation: bool = False
+    source: str = "greedy"
 
 
 StepHook = Callable[[StepRecord], None]
@@ -143,8 +145,10 @@ class Controller:
             policy = self.learner.current()
             if evaluation:
                 action, p, explored = np.asarray(policy.greedy(state), float), 0.0, False
+                source = "greedy"
             else:
-                action, p, explored = self.explorer.choose(policy, state, rng, episode=index)
+                action, p, explored, source = self.explorer.choose(policy, state, rng,
+                                                                   episode=index)
             policy_s = time.perf_counter() - t0
             nxt, reward, terminated, truncated, info = self.env.step(action)
             t1 = time.perf_counter()
@@ -154,7 +158,7 @@ class Controller:
             tally.add(reward, p, info.get("distance", math.nan))
             self.steps += 1
             record = StepRecord(index, tally.steps - 1, experience, learned, p, timings,
-                                info["sensed_at"], info, explored, policy, evaluation)
+                                info["sensed_at"], info, explored, policy, evaluation, source)
             for hook in self.hooks:
                 hook(record)
             if terminated:

@@ -69,7 +69,7 @@ class SimDriver(Driver):
     Args:
         url: the URL text, used in messages.
         scenario: arena, robot, ceiling patches and camera.
-        seed: seeds the camera's sensor noise.
+        seed: seeds the camera's and the range finder's noise.
         realtime: ``clock.sleep`` also waits the wall time it simulates.
         noise_std: camera noise, standard deviation in 8-bit levels.
     """
@@ -85,7 +85,8 @@ class SimDriver(Driver):
     ) -> None:
         super().__init__(url)
         self.scenario = scenario
-        self.world = World(scenario.robot, width_m=scenario.width_m, height_m=scenario.height_m)
+        self.world = World(scenario.robot, width_m=scenario.width_m, height_m=scenario.height_m,
+                           walls=scenario.walls)
         self.world.place(scenario.start)
         self.events: collections.deque[SimEvent] = collections.deque(maxlen=EVENT_LOG_LENGTH)
         renderer = CeilingRenderer(
@@ -93,6 +94,7 @@ class SimDriver(Driver):
         )
         self._camera = SimCamera(self, renderer)
         self._clock = SimClock(self.world, realtime=realtime)
+        self._scan_rng = np.random.default_rng(seed)
 
     # -- Driver -------------------------------------------------------------------------------
     def _set_wheels(self, left: float, right: float) -> None:
@@ -101,8 +103,12 @@ class SimDriver(Driver):
 
     def _read(self) -> Sensors:
         self.log("read")
+        finder = self.scenario.range_finder
+        scan = () if finder is None else tuple(
+            finder.scan(self.world.segments, self.pose, self._scan_rng).tolist())
         return Sensors(
-            time_s=self.world.time_s, wheel_speeds=self.measured_wheels(), odometry=self.pose
+            time_s=self.world.time_s, wheel_speeds=self.measured_wheels(), odometry=self.pose,
+            range_scan=scan,
         )
 
     def _close(self) -> None:
@@ -125,6 +131,7 @@ class SimDriver(Driver):
         self.world.place(pose)
         if seed is not None:
             self._camera.renderer.reseed(seed)
+            self._scan_rng = np.random.default_rng(seed)
         self.log("place")
 
     def pose_for_view(

@@ -1,11 +1,14 @@
-"""Named simulated set-ups: the arena, the ceiling patches and the camera for each task."""
+"""Named simulated set-ups: the arena, walls, sensors, ceiling patches and camera for each task."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 from sim_backend.camera import CeilingPatch, PinholeCamera
+from sim_backend.corridor import CORRIDOR_START, corridor_walls
+from sim_backend.rangefinder import RangeFinder
 from sim_backend.robots import THYMIO2, RobotSpec
+from sim_backend.world import Wall
 
 
 @dataclass(frozen=True)
@@ -18,6 +21,8 @@ class Scenario:
         patches: coloured discs on the ceiling.
         camera: the upward camera (its ``ceiling_height_m`` is the ceiling above the lens).
         start: the robot's pose when the world is built, (x m, y m, heading rad).
+        walls: static walls inside the arena.
+        range_finder: the robot's laser scanner, or None (no ``range_scan`` in readings).
     """
 
     robot: RobotSpec
@@ -26,6 +31,8 @@ class Scenario:
     patches: tuple[CeilingPatch, ...]
     camera: PinholeCamera = field(default_factory=PinholeCamera)
     start: tuple[float, float, float] = (2.0, 2.0, 0.0)
+    walls: tuple[Wall, ...] = ()
+    range_finder: RangeFinder | None = None
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -52,5 +59,16 @@ SCENARIOS: dict[str, Scenario] = {
             CeilingPatch("magenta", (1.9, 1.6), 0.12, (160, 40, 150)),
         ),
         start=(2.0, 2.0, 0.0),
+    ),
+    # seeds 001/002's office course at a Thymio's scale: forward, right into a hallway, left
+    # into the goal corridor facing East (sim_backend.corridor); "corridor-obstacles" adds the
+    # robustness experiment's trashcan and chair
+    "corridor": Scenario(
+        robot=THYMIO2, width_m=3.0, height_m=4.0, patches=(), start=CORRIDOR_START,
+        walls=corridor_walls(obstacles=False), range_finder=RangeFinder(),
+    ),
+    "corridor-obstacles": Scenario(
+        robot=THYMIO2, width_m=3.0, height_m=4.0, patches=(), start=CORRIDOR_START,
+        walls=corridor_walls(obstacles=True), range_finder=RangeFinder(),
     ),
 }

@@ -14,7 +14,9 @@ sum, so a long run does not drift and equal step counts give equal times.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
+import numpy as np
 import pymunk
 
 from sim_backend.robots import RobotSpec
@@ -24,6 +26,8 @@ _MOTOR_FORCE_N = 5.0  # far more than moving 0.27 kg needs, far less than a wall
 
 Pose = tuple[float, float, float]
 """(x m, y m, heading rad CCW from world +x)."""
+Wall = tuple[tuple[float, float], tuple[float, float]]
+"""A straight wall from one end to the other, (x m, y m) each."""
 
 
 class World:
@@ -33,10 +37,17 @@ class World:
         robot: the robot's geometry.
         width_m, height_m: arena size, m.
         physics_dt_s: fixed physics time step, s (sub-steps of every ``advance``).
+        walls: further static walls inside the arena (corridors, obstacles).
     """
 
     def __init__(
-        self, robot: RobotSpec, *, width_m: float, height_m: float, physics_dt_s: float = 0.01
+        self,
+        robot: RobotSpec,
+        *,
+        width_m: float,
+        height_m: float,
+        physics_dt_s: float = 0.01,
+        walls: Sequence[Wall] = (),
     ) -> None:
         self.robot = robot
         self.width_m, self.height_m = width_m, height_m
@@ -48,10 +59,13 @@ class World:
         self.space = pymunk.Space()
         self.space.collision_slop = 0.0005  # m; pymunk's default (0.1) suits pixels, not metres
         corners = [(0, 0), (width_m, 0), (width_m, height_m), (0, height_m)]
-        for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
+        border = list(zip(corners, corners[1:] + corners[:1], strict=True))
+        for a, b in [*border, *walls]:
             wall = pymunk.Segment(self.space.static_body, a, b, _WALL_RADIUS_M)
             wall.friction = 0.0
             self.space.add(wall)
+        self.segments = np.array([[*a, *b] for a, b in [*border, *walls]], dtype=float)
+        """Every static wall as a row (x0, y0, x1, y1), m (what a range finder sees)."""
         moment = pymunk.moment_for_circle(robot.mass_kg, 0, robot.radius_m)
         self.body = pymunk.Body(robot.mass_kg, moment)
         shape = pymunk.Circle(self.body, robot.radius_m)

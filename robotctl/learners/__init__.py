@@ -10,10 +10,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from robotctl.checkpoint import load_npz
 from robotctl.errors import CheckpointError, ConfigError
 from robotctl.learners.base import Experience, Learner, Policy, WirePolicy
 from robotctl.learners.table import RasterConfig, RasterLearner
+from robotctl.learners.tabular import TabularConfig, TabularLearner
 from robotctl.learners.uniform import UniformLearner
 from robotctl.learners.wirefit import WireFitConfig, WireFitLearner
 
@@ -23,36 +26,41 @@ __all__ = [
     "Learner",
     "Policy",
     "RasterConfig",
+    "TabularConfig",
     "WireFitConfig",
     "WirePolicy",
     "load_checkpoint",
     "make_learner",
 ]
 
-LEARNERS = ("wirefit", "raster", "random")
+LEARNERS = ("wirefit", "raster", "random", "tabular")
 
-_CONFIGS = {"wirefit": WireFitConfig, "raster": RasterConfig, "random": type(None)}
+_CONFIGS = {"wirefit": WireFitConfig, "raster": RasterConfig, "random": type(None),
+            "tabular": TabularConfig}
 
 
 def make_learner(
     name: str,
     state_dim: int,
     action_dim: int,
-    config: WireFitConfig | RasterConfig | None = None,
+    config: WireFitConfig | RasterConfig | TabularConfig | None = None,
     seed: int = 0,
+    *,
+    action_mask: np.ndarray | None = None,
 ) -> Learner:
     """A fresh learner of kind ``name`` (one of :data:`LEARNERS`).
 
     Args:
-        name: "wirefit", "raster" or "random".
+        name: one of :data:`LEARNERS`; "tabular" needs a discrete task's ``action_mask``.
         state_dim: length of a state vector.
         action_dim: length of an action vector (components in [-1, 1]).
         config: the learner's config dataclass, or ``None`` for its tuned defaults ("random"
             takes none).
         seed: seeds all of the learner's randomness; same seed, same results.
+        action_mask: (states, actions) bool, the allowed pairs of a discrete task.
 
     Raises:
-        ConfigError: unknown name, or a config of another learner.
+        ConfigError: unknown name, a config of another learner, "tabular" without a mask.
     """
     if name not in LEARNERS:
         raise ConfigError(f"learner: unknown {name!r}, expected one of {', '.join(LEARNERS)}")
@@ -65,6 +73,11 @@ def make_learner(
         return WireFitLearner(state_dim, action_dim, config, seed)
     if name == "raster":
         return RasterLearner(state_dim, action_dim, config, seed)
+    if name == "tabular":
+        if action_mask is None:
+            raise ConfigError("learner 'tabular' needs a task with discrete states and actions "
+                              "(e.g. corridor)")
+        return TabularLearner(action_mask, config, seed)
     return UniformLearner(state_dim, action_dim, seed)
 
 
@@ -75,7 +88,8 @@ def load_checkpoint(path: Path) -> Learner:
         CheckpointError: missing, corrupt or unknown-kind file (the message names ``path``).
     """
     kind, arrays, meta = load_npz(path)
-    classes = {"wirefit": WireFitLearner, "raster": RasterLearner, "random": UniformLearner}
+    classes = {"wirefit": WireFitLearner, "raster": RasterLearner, "random": UniformLearner,
+               "tabular": TabularLearner}
     if kind not in classes:
         raise CheckpointError(f"{path}: checkpoint holds a {kind!r}, not a learner")
     return classes[kind].restore(arrays, meta, str(path))

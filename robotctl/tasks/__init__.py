@@ -2,9 +2,11 @@
 
 from robotctl.tasks.base import Detections, Observation, Senses, Start, Task
 from robotctl.tasks.centre import CentreConfig, CentreTask
+from robotctl.tasks.corridor import CorridorConfig, CorridorTask
 
-TASKS = ("centre",)
+TASKS = ("centre", "corridor")
 
 __all__ = [
-    "TASKS", "CentreConfig", "CentreTask", "Detections", "Observation", "Senses", "Start", "Task",
+    "TASKS", "CentreConfig", "CentreTask", "CorridorConfig", "CorridorTask", "Detections",
+    "Observation", "Senses", "Start", "Task",
 ]

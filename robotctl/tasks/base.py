@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drivers.base import Pose, Sensors
+from robotctl.deds import Deds
 from robotctl.errors import ConfigError
 from robotctl.motion import Motion
 
@@ -97,6 +98,8 @@ class Task(ABC):
     """Lower and upper bound of every state component (a Gymnasium adapter's space)."""
     steps_per_episode: int
     senses: Senses
+    deds: Deds | None = None
+    """Discrete-event tasks: their state layout and action mask (:mod:`robotctl.deds`)."""
 
     @abstractmethod
     def start(self, rng: np.random.Generator) -> Start:

@@ -1,0 +1,156 @@
+"""Seeds 001/002's alpha study in the simulated corridor (``robotctl experiment corridor``).
+
+Per condition (alpha, environment, p_supervisor): ``trials`` runs of ``episodes`` episodes
+through :func:`robotctl.build.build`, the tabular learner with the supervisor, Q carried over
+between a trial's episodes; trial ``k`` has seed ``k``. The supervisor-only baseline is one
+episode per trial with ``p_supervisor = 1``. Times are the simulated time from the start to the
+terminal state, s. A condition's ``supervisor_match`` is the fraction, averaged over trials, of
+the trial's frequently visited states (visited at least ``FREQUENT_VISITS`` times) where the
+final greedy policy agrees with the supervisor table.
+
+The supervisor table is the systematic fill plus one remote-controlled run: a file from
+``robotctl teleop --record``, or by default :func:`record_route` driving
+:data:`sim_backend.corridor.CORRIDOR_ROUTE`'s moves in the obstacle-free course.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+from collections import Counter
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from robotctl.build import build, build_env
+from robotctl.config import RunConfig
+from robotctl.deds import ACTIONS
+from robotctl.env import RobotEnv
+from robotctl.loop import StepRecord
+from robotctl.supervisor import SupervisorTable
+from robotctl.tasks.corridor import action_vector
+
+FREQUENT_VISITS = 10
+"""Visits over a trial that make a state "frequently visited"."""
+
+
+def record_route(env: RobotEnv, route: Sequence[str], table: SupervisorTable) -> str:
+    """Drive ``route`` (action names) from an episode start, recording each (state, action)
+    into ``table``; returns the outcome ("" if the route ends before a terminal state)."""
+    state, _ = env.reset()
+    for name in route:
+        code = ACTIONS.index(name)
+        table.record(int(state[0]), code)
+        state, _, terminated, _, info = env.step(action_vector(code))
+        if terminated:
+            return info["outcome"]
+    return ""
+
+
+def corridor_config(base: RunConfig, *, alpha: float, obstacles: bool, p_supervisor: float,
+                    supervisor: Path, episodes: int, seed: int) -> RunConfig:
+    """``base`` set up for one trial of the study."""
+    scenario = "corridor-obstacles" if obstacles else "corridor"
+    return dataclasses.replace(
+        base,
+        run=dataclasses.replace(base.run, task="corridor", learner="tabular", episodes=episodes,
+                                eval_episodes=0, seed=seed, clock="lockstep",
+                                driver=f"sim://{scenario}?seed={seed}"),
+        tabular=dataclasses.replace(base.tabular, alpha=alpha),
+        explore=dataclasses.replace(base.explore, mode="supervised", p_supervisor=p_supervisor,
+                                    supervisor=str(supervisor)),
+    )
+
+
+def run_trial(config: RunConfig) -> dict:
+    """One trial: per-episode outcome, steps, return and time, and the policy's match."""
+    visits: Counter[int] = Counter()
+    elapsed: list[float] = []
+
+    def hook(r: StepRecord) -> None:
+        visits[int(r.experience.state[0])] += 1
+        if r.experience.done or r.info["outcome"]:
+            elapsed.append(r.info["elapsed_s"])
+
+    with build(config) as run:
+        run.controller.hooks.append(hook)
+        summary = run.execute()
+        policy = run.learner.snapshot()
+        table = SupervisorTable.load(Path(config.explore.supervisor), run.env.task.deds)
+    frequent = [s for s, n in visits.items() if n >= FREQUENT_VISITS]
+    match = (sum(policy.greedy_code(s) == table.actions[s] for s in frequent) / len(frequent)
+             if frequent else None)
+    episodes = summary["episodes"]
+    times = iter(elapsed)
+    return {
+        "episodes": [{"outcome": e["outcome"], "steps": e["steps"], "return": e["return"],
+                      "time_s": next(times) if e["outcome"] in ("goal", "fail") else None}
+                     for e in episodes],
+        "supervisor_match": match, "frequent_states": len(frequent),
+    }
+
+
+def condition(trials: list[dict], **keys: object) -> dict:
+    """A condition's row of the table from its trials."""
+    episodes = [e for t in trials for e in t["episodes"]]
+    goal_times = [e["time_s"] for e in episodes if e["outcome"] == "goal"]
+    matches = [t["supervisor_match"] for t in trials if t["supervisor_match"] is not None]
+    return {
+        **keys,
+        "trials": len(trials),
+        "episodes": len(episodes),
+        "goal_episodes": len(goal_times),
+        "fail_episodes": sum(e["outcome"] == "fail" for e in episodes),
+        "fastest_s": min(goal_times) if goal_times else None,
+        "mean_s": statistics.fmean(goal_times) if goal_times else None,
+        "sd_s": statistics.stdev(goal_times) if len(goal_times) > 1 else None,
+        "mean_return": statistics.fmean(e["return"] for e in episodes),
+        "supervisor_match": statistics.fmean(matches) if matches else None,
+        "per_trial": trials,
+    }
+
+
+def study(
+    base: RunConfig,
+    *,
+    alphas: Sequence[float],
+    trials: int,
+    episodes: int,
+    obstacles: bool,
+    p_supervisors: Sequence[float],
+    supervisor: Path,
+    progress: Callable[[str], None] = lambda line: None,
+) -> dict:
+    """The baseline and every (p_supervisor, alpha) condition; the JSON of the command."""
+    def config(alpha: float, p: float, n: int, seed: int) -> RunConfig:
+        return corridor_config(base, alpha=alpha, obstacles=obstacles, p_supervisor=p,
+                               supervisor=supervisor, episodes=n, seed=seed)
+
+    baseline_trials = [run_trial(config(base.tabular.alpha, 1.0, 1, k)) for k in range(trials)]
+    baseline = condition(baseline_trials, obstacles=obstacles)
+    progress(f"baseline: {baseline['goal_episodes']} of {trials} trials reach the goal")
+    rows = []
+    for p in p_supervisors:
+        for alpha in alphas:
+            row = condition([run_trial(config(alpha, p, episodes, k)) for k in range(trials)],
+                            alpha=alpha, obstacles=obstacles, p_supervisor=p)
+            progress(f"p_supervisor {p:g} alpha {alpha:g}: {row['goal_episodes']} of "
+                     f"{row['episodes']} episodes reach the goal")
+            rows.append(row)
+    return {
+        "baseline": {"trials": trials, "goal_trials": baseline["goal_episodes"],
+                     "time_s": baseline["mean_s"], "fastest_s": baseline["fastest_s"],
+                     "return": baseline["mean_return"], "obstacles": obstacles},
+        "conditions": rows,
+    }
+
+
+def make_supervisor(base: RunConfig, route: Sequence[str], path: Path) -> str:
+    """Record ``route`` in the obstacle-free simulated course into the table file ``path``;
+    returns the route's outcome."""
+    config = dataclasses.replace(base, run=dataclasses.replace(
+        base.run, task="corridor", driver="sim://corridor?seed=0"))
+    with build_env(config) as env:
+        table = SupervisorTable(env.task.deds)
+        outcome = record_route(env, route, table)
+    table.save(path)
+    return outcome
