@@ -48,7 +48,8 @@ def record_route(env: RobotEnv, route: Sequence[str], table: SupervisorTable) ->
 
 def corridor_config(base: RunConfig, *, alpha: float, obstacles: bool, p_supervisor: float,
                     supervisor: Path, episodes: int, seed: int) -> RunConfig:
-    """``base`` set up for one trial of the study."""
+    """``base`` set up for one trial of the study: the seeds' linear epsilon, 0.9 (1 - e / N)
+    in episode e of N (0.90, 0.84, ..., 0.06 for 15)."""
     scenario = "corridor-obstacles" if obstacles else "corridor"
     return dataclasses.replace(
         base,
@@ -57,7 +58,9 @@ def corridor_config(base: RunConfig, *, alpha: float, obstacles: bool, p_supervi
                                 driver=f"sim://{scenario}?seed={seed}"),
         tabular=dataclasses.replace(base.tabular, alpha=alpha),
         explore=dataclasses.replace(base.explore, mode="supervised", p_supervisor=p_supervisor,
-                                    supervisor=str(supervisor)),
+                                    supervisor=str(supervisor), epsilon=0.9,
+                                    epsilon_min=0.9 / episodes,
+                                    decay_episodes=max(1, episodes - 1)),
     )
 
 
