@@ -9,6 +9,7 @@ process with one line on stderr and exit status 1; SIGTERM unwinds like Ctrl-C s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
 import signal
@@ -72,7 +73,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt as e:
         why = "terminated" if isinstance(e, Terminated) else "interrupted"
-        print(f"robotctl {args.command}: {why}; motors stopped", file=sys.stderr)
+        with contextlib.suppress(OSError):  # a hung-up terminal cannot be told
+            print(f"robotctl {args.command}: {why}; motors stopped", file=sys.stderr)
         return 130 if why == "interrupted" else 143
     finally:
         signal.signal(signal.SIGTERM, previous[0])

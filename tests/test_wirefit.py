@@ -263,14 +263,16 @@ def test_missing_and_inconsistent_checkpoints(tmp_path):
 
 
 def test_registry_makes_every_learner_and_checks_configs():
-    assert LEARNERS == ("wirefit", "raster", "random")
-    for name in LEARNERS:
+    assert LEARNERS == ("wirefit", "raster", "random", "tabular")
+    for name in LEARNERS[:3]:  # "tabular" takes a discrete task's mask: tests/test_corridor.py
         policy = make_learner(name, 2, 2, seed=0).snapshot()
         action = policy.greedy(np.array([0.5, 0.5]))
         assert action.shape == (2,) and np.all(np.abs(action) <= 1)
         assert policy.q_values(np.array([0.5, 0.5]), np.zeros((3, 2))).shape == (3,)
     with pytest.raises(ConfigError, match="unknown 'td3'"):
         make_learner("td3", 2, 2)
+    with pytest.raises(ConfigError, match="'tabular' needs a task with discrete states"):
+        make_learner("tabular", 2, 2)
     with pytest.raises(ConfigError, match="RasterConfig"):
         make_learner("wirefit", 2, 2, config=RasterConfig())
 

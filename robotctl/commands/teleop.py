@@ -13,13 +13,14 @@ terminal) stops the robot: the env closes the driver, which stops the motors fir
 from __future__ import annotations
 
 import argparse
+import contextlib
 import curses
 import dataclasses
 import signal
+from collections.abc import Callable
 from pathlib import Path
 
 from robotctl.build import build_env
-from robotctl.cli import Terminated
 from robotctl.commands import check_out
 from robotctl.config import load_config
 from robotctl.deds import ACTIONS
@@ -47,20 +48,31 @@ def run(args: argparse.Namespace) -> int:
     base = load_config(args.config)
     config = dataclasses.replace(base, run=dataclasses.replace(
         base.run, task="corridor", driver=args.driver, clock="lockstep"))
-    previous = signal.signal(signal.SIGHUP, _on_hangup)  # a lost terminal unwinds like Ctrl-C
+    # a hung-up terminal unwinds like SIGTERM: the handler robotctl.cli installed for it
+    previous = signal.signal(signal.SIGHUP, signal.getsignal(signal.SIGTERM))
     try:
         with build_env(config, source=str(args.config or "defaults")) as env:
             table = (SupervisorTable.load(args.record, env.task.deds) if args.record.exists()
                      else SupervisorTable(env.task.deds))
-            recorded = curses.wrapper(lambda screen: _drive(screen, env, table, args.record))
+            recorded = _in_curses(lambda screen: _drive(screen, env, table, args.record))
     finally:
         signal.signal(signal.SIGHUP, previous)
     print(f"recorded {recorded} moves into {args.record}; motors stopped")
     return 0
 
 
-def _on_hangup(signum: int, frame: object) -> None:
-    raise Terminated(f"signal {signum} (terminal hung up)")
+def _in_curses(body: Callable[[curses.window], int]) -> int:
+    """``curses.wrapper`` that also restores a terminal that is gone (a hang-up) without
+    masking why the body ended."""
+    screen = curses.initscr()
+    try:
+        curses.noecho()
+        curses.cbreak()
+        return body(screen)
+    finally:
+        for undo in (lambda: screen.keypad(False), curses.nocbreak, curses.echo, curses.endwin):
+            with contextlib.suppress(curses.error):
+                undo()
 
 
 def _drive(screen: curses.window, env: RobotEnv, table: SupervisorTable, path: Path) -> int:
@@ -72,9 +84,8 @@ def _drive(screen: curses.window, env: RobotEnv, table: SupervisorTable, path: P
     while True:
         code = int(state[0])
         allowed = [a for a, ok in zip(ACTIONS, deds.allowed(code), strict=True) if ok]
-        screen.erase()
-        screen.addstr(0, 0, "robotctl teleop: Up forward, Left/Right turn 45 deg, Down stop, "
-                            "r restart, q quit")
+        screen.clear()  # a full repaint: every line reaches the terminal whole (over ssh too)
+        screen.addstr(0, 0, "Up forward, Left/Right turn 45 deg, Down stop, r restart, q quit")
         screen.addstr(2, 0, f"state {deds.describe(code)}")
         screen.addstr(3, 0, f"allowed: {', '.join(allowed)}")
         screen.addstr(4, 0, f"moves recorded: {recorded}  {message}")

@@ -193,7 +193,10 @@ class CorridorTask(Task):
         reward = seeds_reward(self._steps, outcome, n_max=cfg.steps_per_episode,
                               step_time_s=cfg.step_time_s, goal_reward=cfg.goal_reward)
         metrics = {"distance": math.hypot(pose[0] - cfg.goal_pose[0], pose[1] - cfg.goal_pose[1]),
-                   "elapsed_s": sensors.time_s - self._t0, "masked": float(self._masked)}
+                   # to the microsecond: a difference of two clock readings carries the
+                   # rounding of their size, and equal episodes must report equal times
+                   "elapsed_s": round(sensors.time_s - self._t0, 6),
+                   "masked": float(self._masked)}
         return Observation(np.array([float(code)]), reward, bool(outcome), outcome, metrics)
 
 
