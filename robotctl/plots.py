@@ -118,3 +118,29 @@ def error_curves(results: Mapping[str, dict], path: Path, *, title: str = "") ->
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def goal_curves(results: dict, path: Path, *, title: str = "") -> None:
+    """``robotctl experiment corridor``'s results as curves: per condition, the share of its
+    trials whose episode ``e`` reached the goal, against ``e``; the baseline's share as a line."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for c in results["conditions"]:
+        trials = c["per_trial"]
+        n = max(len(t["episodes"]) for t in trials)
+        share = [np.mean([t["episodes"][e]["outcome"] == "goal" for t in trials
+                          if e < len(t["episodes"])]) for e in range(n)]
+        ax.plot(range(1, n + 1), share, marker="o", ms=3,
+                label=f"p_sup {c['p_supervisor']:g}, alpha {c['alpha']:g}")
+    b = results["baseline"]
+    ax.axhline(b["goal_trials"] / b["trials"], color="k", ls="--", lw=1,
+               label="supervisor alone")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("share of trials reaching the goal")
+    ax.set_ylim(-0.02, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

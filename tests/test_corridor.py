@@ -195,3 +195,28 @@ def test_a_trial_is_reproducible_and_the_table_drives_the_robot_to_the_goal(tmp_
     mixed = corridor_config(CONFIG, alpha=0.5, obstacles=False, p_supervisor=0.5,
                             supervisor=path, episodes=2, seed=1)
     assert run_trial(mixed) == run_trial(mixed)
+
+
+def test_experiment_command_writes_the_issue_json_shape_and_a_plot(tmp_path, capsys):
+    out, png = tmp_path / "c.json", tmp_path / "c.png"
+    assert main(["experiment", "corridor", "--alphas", "0.9", "--trials", "1", "--episodes",
+                 "1", "--json", str(out), "--plot", str(png)]) == 0
+    results = json.loads(out.read_text())
+    assert results["baseline"]["trials"] == 1 and results["baseline"]["goal_trials"] == 1
+    (row,) = results["conditions"]
+    assert {"alpha", "obstacles", "episodes", "goal_episodes", "fastest_s", "mean_s", "sd_s",
+            "supervisor_match"} <= set(row)
+    assert row["alpha"] == 0.9 and row["obstacles"] is False and row["episodes"] == 1
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "supervisor baseline" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--alphas", "0.5,x"], "--alphas: expected comma-separated numbers"),
+    (["--p-supervisor", "1.5"], "--p-supervisor: expected numbers in [0, 1]"),
+    (["--trials", "0"], "--trials and --episodes: expected integers >= 1"),
+])
+def test_experiment_command_rejects_bad_options_in_one_line(tmp_path, capsys, args, message):
+    assert main(["experiment", "corridor", *args, "--json", str(tmp_path / "x.json")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]

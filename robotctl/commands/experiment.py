@@ -46,6 +46,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, default=None,
                    help="TOML file of run parameters ([corridor], [tabular], [explore])")
     p.add_argument("--json", type=Path, required=True, metavar="FILE", help="results file")
+    p.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="also draw each condition's share of goal episodes per episode")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,7 +55,10 @@ def run(args: argparse.Namespace) -> int:
     shares = _numbers(args.p_supervisor, "--p-supervisor", 0.0, 1.0)
     if args.trials < 1 or args.episodes < 1:
         raise ConfigError("--trials and --episodes: expected integers >= 1")
-    check_out(args.json, [p for p in (args.supervisor, args.config) if p], "--json")
+    inputs = [p for p in (args.supervisor, args.config) if p]
+    check_out(args.json, inputs, "--json")
+    if args.plot is not None:
+        check_out(args.plot, [*inputs, args.json], "--plot")
     base = load_config(args.config)
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="robotctl-supervisor-") as tmp:
@@ -70,6 +75,10 @@ def run(args: argparse.Namespace) -> int:
                         progress=lambda line: print(line, file=sys.stderr, flush=True))
     results["wall_s"] = round(time.monotonic() - t0, 1)
     args.json.write_text(json.dumps(results, indent=1) + "\n")
+    if args.plot is not None:
+        from robotctl.plots import goal_curves
+
+        goal_curves(results, args.plot, title="corridor" + (" with obstacles" * args.obstacles))
     b = results["baseline"]
     print(f"{'condition':<28} {'fastest s':>9} {'mean s':>8} {'sd s':>7} {'goal n':>7} "
           f"{'return':>8} {'match':>6}")
