@@ -416,7 +416,8 @@ def evaluation_summary(results: list[EpisodeResult], planned: int) -> dict | Non
 
 
 def _recorder(store: RunStore, env: RobotEnv) -> Callable[[StepRecord], None]:
-    """A step hook that queues every training experience for the store (non-blocking)."""
+    """A step hook that queues every training experience for the store, and what a supervisor
+    did at that step (non-blocking)."""
     def record(r: StepRecord) -> None:
         if r.evaluation:
             return
@@ -424,6 +425,14 @@ def _recorder(store: RunStore, env: RobotEnv) -> Callable[[StepRecord], None]:
         store.add_experience(episode=r.episode, step=r.step, state=e.state, action=e.action,
                              reward=e.reward, next_state=e.next_state, done=e.done,
                              time_s=r.info["time_s"], learned=r.learned)
+        if r.source in ("supervisor", "person"):
+            store.add_intervention(episode=r.episode, step=r.step, kind=r.source,
+                                   action=e.action)
+        if r.vetoed is not None:
+            store.add_intervention(episode=r.episode, step=r.step, kind="veto", action=r.vetoed)
+        if r.added_reward:
+            store.add_intervention(episode=r.episode, step=r.step, kind="reward",
+                                   action=e.action, value=r.added_reward)
     return record
 
 

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 
@@ -44,8 +44,8 @@ if TYPE_CHECKING:
     from robotctl.tasks.base import Task
 
 EXPLORE_MODES = ("epsilon", "adaptive", "none", "supervised")
-SOURCES = ("greedy", "random", "supervisor")
-"""What chose an action."""
+SOURCES = ("greedy", "random", "supervisor", "person")
+"""What chose an action ("person": a person at ``robotctl teleop --learn``)."""
 
 
 @dataclass(frozen=True)
@@ -154,6 +154,31 @@ class Explorer:
             return Choice(rng.uniform(-1.0, 1.0, greedy.shape), p, True, "random")
         return Choice(np.clip(greedy + cfg.sigma * rng.standard_normal(greedy.shape), -1.0, 1.0),
                       p, True, "random")
+
+
+@dataclass(frozen=True)
+class Reviewed:
+    """What a person made of a :class:`Choice` before the robot carries it out.
+
+    Attributes:
+        action: the action to carry out (the choice's, the person's own, or Stop after a veto).
+        source: one of :data:`SOURCES` ("person" when the person chose it).
+        vetoed: the action the person vetoed, or None.
+        added_reward: reward the person adds to the step's, reward units.
+    """
+
+    action: np.ndarray
+    source: str
+    vetoed: np.ndarray | None = None
+    added_reward: float = 0.0
+
+
+class Review(Protocol):
+    """A person between the explorer and the robot (``robotctl teleop --learn``)."""
+
+    def review(self, state: np.ndarray, choice: Choice, *, episode: int, step: int) -> Reviewed:
+        """Accept, replace or veto ``choice`` in ``state`` (step ``step`` of ``episode``)."""
+        ...
 
 
 class SupervisedExplorer(Explorer):

@@ -27,7 +27,7 @@ import numpy as np
 from robotctl import seeding
 from robotctl.env import RobotEnv
 from robotctl.errors import DriverError
-from robotctl.explore import Explorer
+from robotctl.explore import Explorer, Review, Reviewed
 from robotctl.learners.base import Experience, Policy
 from robotctl.learning import LearnerThread
 
@@ -52,7 +52,9 @@ class StepRecord:
         explored: the action was a random one (False: the policy's greedy action).
         policy: the policy snapshot that chose the action (a reference; frozen).
         evaluation: a greedy evaluation step (nothing offered, ``learned`` is False).
-        source: what chose the action: "greedy", "random" or "supervisor".
+        source: what chose the action, one of :data:`robotctl.explore.SOURCES`.
+        vetoed: the action a person vetoed at this step (the robot stopped instead), or None.
+        added_reward: reward a person added (included in ``experience.reward``).
     """
 
     episode: int
@@ -67,6 +69,8 @@ class StepRecord:
     policy: Policy | None = None
     evaluation: bool = False
     source: str = "greedy"
+    vetoed: np.ndarray | None = None
+    added_reward: float = 0.0
 
 
 StepHook = Callable[[StepRecord], None]
@@ -113,6 +117,8 @@ class Controller:
         explorer: picks the executed action from the current policy.
         seed: seed of the exploration streams (one per episode).
         hooks: called after every step with its :class:`StepRecord`.
+        review: a person who sees every chosen action before the robot carries it out (may
+            replace or veto it, or add a reward); None: nobody.
     """
 
     def __init__(
@@ -123,8 +129,9 @@ class Controller:
         explorer: Explorer,
         seed: int,
         hooks: Sequence[StepHook] = (),
+        review: Review | None = None,
     ) -> None:
-        self.env, self.learner, self.explorer = env, learner, explorer
+        self.env, self.learner, self.explorer, self.review = env, learner, explorer, review
         self.seed = seed
         self.hooks = list(hooks)
         self.steps = 0
@@ -145,12 +152,16 @@ class Controller:
             policy = self.learner.current()
             if evaluation:
                 action, p, explored = np.asarray(policy.greedy(state), float), 0.0, False
-                source = "greedy"
+                source, reviewed = "greedy", Reviewed(action, "greedy")
             else:
-                action, p, explored, source = self.explorer.choose(policy, state, rng,
-                                                                   episode=index)
+                choice = self.explorer.choose(policy, state, rng, episode=index)
+                reviewed = (Reviewed(choice.action, choice.source) if self.review is None else
+                            self.review.review(state, choice, episode=index, step=tally.steps))
+                action, p, explored, source = (reviewed.action, choice.p, choice.random,
+                                               reviewed.source)
             policy_s = time.perf_counter() - t0
             nxt, reward, terminated, truncated, info = self.env.step(action)
+            reward += reviewed.added_reward
             t1 = time.perf_counter()
             experience = Experience(state, np.asarray(action, float), reward, nxt, terminated)
             learned = False if evaluation else self.learner.offer(experience)
@@ -158,7 +169,8 @@ class Controller:
             tally.add(reward, p, info.get("distance", math.nan))
             self.steps += 1
             record = StepRecord(index, tally.steps - 1, experience, learned, p, timings,
-                                info["sensed_at"], info, explored, policy, evaluation, source)
+                                info["sensed_at"], info, explored, policy, evaluation, source,
+                                reviewed.vetoed, reviewed.added_reward)
             for hook in self.hooks:
                 hook(record)
             if terminated:

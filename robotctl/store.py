@@ -27,6 +27,17 @@ Schema of ``run.db`` (``PRAGMA application_id`` = 0x52424354 "RBCT", ``PRAGMA us
       done        INTEGER  NOT NULL    0 or 1
       time_s      REAL                 time of the step on the run's clock, s; NULL = NaN
       learned     INTEGER  NOT NULL    1 if the learner took the experience, 0 if dropped
+    interventions one row per supervisor act; PRIMARY KEY (episode, step, kind), WITHOUT ROWID;
+                  made by the first one (a store without any has no such table)
+      episode     INTEGER  NOT NULL    0-based episode index
+      step        INTEGER  NOT NULL    step within the episode (the experience it acted on)
+      kind        TEXT     NOT NULL    "supervisor": the supervisor table chose the executed
+                                       action; "person": a person did (teleop); "veto": a
+                                       person vetoed ``action``, the robot stopped instead;
+                                       "reward": a person added ``value`` to the step's reward
+                                       (the experience's reward includes it)
+      action      BLOB     NOT NULL    the action chosen or vetoed (float64, like experiences)
+      value       REAL                 the added reward ("reward" rows), else NULL
 
 Vectors are raw float64 bytes rather than JSON: about ten times cheaper to encode on the control
 thread, exact, and NaN/inf survive. Episode metrics are JSON (Python's dialect, so NaN survives).
@@ -98,7 +109,19 @@ CREATE TABLE experiences (
     PRIMARY KEY (episode, step)
 ) WITHOUT ROWID;
 """
+_INTERVENTIONS = """
+CREATE TABLE IF NOT EXISTS interventions (
+    episode INTEGER NOT NULL,
+    step INTEGER NOT NULL,
+    kind TEXT NOT NULL,
+    action BLOB NOT NULL,
+    value REAL,
+    PRIMARY KEY (episode, step, kind)
+) WITHOUT ROWID
+"""
+INTERVENTION_KINDS = ("supervisor", "person", "veto", "reward")
 _INSERT_EXPERIENCE = "INSERT INTO experiences VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)"
+_INSERT_INTERVENTION = "INSERT INTO interventions VALUES (?, ?, ?, ?, ?)"
 _INSERT_EPISODE = "INSERT INTO episodes (idx, data) VALUES (?, ?)"
 
 
@@ -278,6 +301,11 @@ class _Episode:
     data: str
 
 
+@dataclass(slots=True)
+class _Intervention:
+    row: tuple
+
+
 _STOP = object()
 
 
@@ -403,6 +431,18 @@ class RunStore:
             int(bool(learned)),
         ))  # fmt: skip
 
+    def add_intervention(self, *, episode: int, step: int, kind: str, action: ArrayLike,
+                         value: float | None = None) -> None:
+        """Queue one supervisor act on experience (episode, step): ``kind`` one of
+        :data:`INTERVENTION_KINDS` (see the schema), ``value`` the added reward of "reward"."""
+        if self._closed or self._error is not None:
+            self._raise_if_unusable()
+        if kind not in INTERVENTION_KINDS:
+            raise StoreError(f"{self.path}: intervention kind {kind!r}, expected one of "
+                             f"{', '.join(INTERVENTION_KINDS)}")
+        self._queue.put(_Intervention((int(episode), int(step), kind, _f64(action, "action"),
+                                       None if value is None else float(value))))
+
     def add_episode(self, row: dict) -> None:
         """Queue one episode row: ``row["index"]`` (int, 0-based) plus JSON-able metrics."""
         if self._closed or self._error is not None:
@@ -434,6 +474,8 @@ class RunStore:
         def delete(conn: sqlite3.Connection) -> None:
             conn.execute("DELETE FROM experiences WHERE episode >= ?", (n,))
             conn.execute("DELETE FROM episodes WHERE idx >= ?", (n,))
+            if _has_interventions(conn):
+                conn.execute("DELETE FROM interventions WHERE episode >= ?", (n,))
 
         self._call(_Job(delete), "truncate")
 
@@ -503,6 +545,15 @@ class RunStore:
             "time_s": np.array(time_s, dtype=np.float64),
             "learned": np.array(learned, dtype=bool),
         }
+
+    def interventions(self) -> list[dict]:
+        """Committed supervisor acts ordered by (episode, step, kind): dicts with ``episode``,
+        ``step``, ``kind``, ``action`` (float64 array) and ``value`` (None unless "reward")."""
+        if not self._query("SELECT 1 FROM sqlite_master WHERE name = 'interventions'"):
+            return []
+        rows = self._query("SELECT * FROM interventions ORDER BY episode, step, kind")
+        return [{"episode": e, "step": st, "kind": k, "action": np.frombuffer(a, dtype=_F64).copy(),
+                 "value": v} for e, st, k, a, v in rows]
 
     def _matrix(self, blobs: tuple[bytes, ...], name: str) -> np.ndarray:
         sizes = {len(b) for b in blobs}
@@ -610,11 +661,14 @@ class RunStore:
             self._wake.clear()
         rows: list[tuple] = []
         episodes: list[tuple[int, str]] = []
+        acts: list[tuple] = []
         while True:
             if type(item) is tuple:
                 rows.append(item)
             elif isinstance(item, _Episode):
                 episodes.append((item.index, item.data))
+            elif isinstance(item, _Intervention):
+                acts.append(item.row)
             else:
                 break  # a _Job or _STOP: commit first, then act on it
             try:
@@ -622,11 +676,14 @@ class RunStore:
             except queue.Empty:
                 item = None
                 break
-        if rows or episodes:
+        if rows or episodes or acts:
             conn.execute("BEGIN IMMEDIATE")
             try:
                 conn.executemany(_INSERT_EXPERIENCE, rows)
                 conn.executemany(_INSERT_EPISODE, episodes)
+                if acts:
+                    conn.execute(_INTERVENTIONS)
+                    conn.executemany(_INSERT_INTERVENTION, acts)
                 conn.execute("COMMIT")
             except BaseException:
                 _rollback(conn)
@@ -660,6 +717,11 @@ class RunStore:
                 item = self._queue.get_nowait()
                 if isinstance(item, _Job):
                     item.done.set()
+
+
+def _has_interventions(conn: sqlite3.Connection) -> bool:
+    return bool(conn.execute(
+        "SELECT 1 FROM sqlite_master WHERE name = 'interventions'").fetchall())
 
 
 def _rollback(conn: sqlite3.Connection) -> None:

@@ -488,3 +488,21 @@ def test_measure_add_cost_and_writer_throughput(tmp_path):
         f" on the caller; {n} rows added+committed in {total_s:.3f} s = {n / total_s:,.0f} rows/s;"
         f" writer alone {m} rows in {alone_s:.3f} s = {m / alone_s:,.0f} rows/s"
     )
+
+
+def test_interventions_round_trip_truncate_and_absent_table(tmp_path):
+    with _create(tmp_path / "run.db") as store:
+        store.flush()
+        assert store.interventions() == []  # no table until the first one
+        store.truncate(0)  # nor does truncate need it
+        for episode in (0, 1):
+            _add(store, episode, 0)
+            store.add_intervention(episode=episode, step=0, kind="veto", action=[0.25])
+        store.add_intervention(episode=0, step=0, kind="reward", action=[-0.75], value=-100.0)
+        with pytest.raises(StoreError, match="kind 'nudge'"):
+            store.add_intervention(episode=0, step=0, kind="nudge", action=[0.0])
+        store.truncate(1)
+        acts = store.interventions()
+    assert [(a["episode"], a["kind"], a["value"]) for a in acts] == [
+        (0, "reward", -100.0), (0, "veto", None)]
+    assert acts[1]["action"].tolist() == [0.25]

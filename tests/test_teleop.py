@@ -15,6 +15,7 @@ from pathlib import Path
 
 from robotctl.config import RunConfig, RunSpec
 from robotctl.experiment import corridor_config, run_trial
+from robotctl.store import RunStore
 from robotctl.supervisor import SupervisorTable
 from robotctl.tasks.corridor import CorridorTask
 from sim_backend.corridor import CORRIDOR_ROUTE
@@ -26,9 +27,9 @@ ARROWS = {"forward": b"\x1bOA", "right": b"\x1bOC", "left": b"\x1bOD"}  # xterm,
 class Terminal:
     """``robotctl teleop`` on a pty: keys in, the screen's bytes out."""
 
-    def __init__(self, record: Path) -> None:
+    def __init__(self, record: Path, *more: str) -> None:
         argv = [sys.executable, "-m", "robotctl.cli", "teleop", "--driver",
-                "sim://corridor?seed=0", "--record", str(record)]
+                "sim://corridor?seed=0", "--record", str(record), *more]
         env = {**os.environ, "TERM": "xterm", "ESCDELAY": "25", "PYTHONPATH": str(ROOT)}
         self.pid, self.fd = pty.fork()
         if self.pid == 0:  # the child: the pty is its controlling terminal
@@ -125,3 +126,36 @@ def test_ctrl_c_ends_teleop_and_keeps_the_record(tmp_path):
     term.wait_for(rb"interrupted; motors stopped")
     term.hang_up()
     assert len(json.loads(record.read_text())["pairs"]) == 1
+
+
+def test_supervised_learning_records_vetoes_rewards_and_the_supervisors_choices(tmp_path):
+    record, out = tmp_path / "route.json", tmp_path / "run"
+    term = Terminal(record, "--learn", str(out))
+    term.wait_for(rb"step 1\b")
+    term.send(b"\r")  # accept
+    term.wait_for(rb"step 2\b")
+    term.send(b"v")  # veto: the robot stops instead
+    term.wait_for(rb"step 3\b")
+    term.send(b"+")
+    term.wait_for(rb"added reward: \+100")
+    term.send(b"\r")
+    term.wait_for(rb"step 4\b")
+    term.send(ARROWS["forward"])  # the person's own move
+    term.wait_for(rb"step 5\b")
+    term.send(b"q")
+    assert term.exit_status() == 0
+    term.wait_for(rb"learning released; .*run.db holds it; motors stopped")
+    with RunStore.open(out / "run.db") as store:
+        exp = store.experiences()
+        acts = store.interventions()
+    assert list(exp["step"]) == [0, 1, 2, 3]
+    kinds = {(a["step"], a["kind"]) for a in acts}
+    assert {(1, "veto"), (1, "person"), (2, "reward"), (3, "person")} <= kinds
+    assert exp["action"][1, 0] == -0.75  # Stop was carried out, not the vetoed move
+    (reward,) = [a for a in acts if a["kind"] == "reward"]
+    assert reward["value"] == 100.0
+    assert exp["reward"][2] == 100.0 - 3 * 1.75  # the step's own reward plus the person's
+    supervisor = {a["step"] for a in acts if a["kind"] == "supervisor"}
+    assert supervisor <= {0, 2} and 1 not in supervisor
+    assert [a for _, a in SupervisorTable.load(record, CorridorTask(
+        RunConfig().corridor).deds).pairs] == [1]

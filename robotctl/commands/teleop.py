@@ -1,5 +1,5 @@
 """``robotctl teleop``: drive the corridor task's discrete moves from the keyboard, recording
-the supervisor table (seeds 001/002's remote-controlled run).
+the supervisor table (seeds 001/002's remote-controlled run), or supervise learning.
 
 Arrow keys in a terminal (curses; works over ssh): Up Forward, Right/Left turn 45 degrees,
 Down or space Stop; ``r`` starts again from the episode start, ``q`` quits. Every move is
@@ -8,6 +8,13 @@ masked move is refused, not driven. Each (state, action) pair is appended to ``-
 table (kept if the file already holds one) and the file is rewritten after every move, so a
 lost terminal loses nothing. Releasing control in any way (q, Ctrl-C, SIGTERM, a hung-up
 terminal) stops the robot: the env closes the driver, which stops the motors first.
+
+With ``--learn DIR`` the robot learns (tabular Q with the supervisor table, ``[explore]``'s
+``p_supervisor`` and epsilon schedule, a run directory as ``robotctl sim`` makes) and the person
+sees every move it chose before it is carried out: Enter accepts it, ``v`` vetoes it (the robot
+stops instead), an arrow key replaces it with the person's own move (appended to the table
+too), ``+`` / ``-`` add or take ``REWARD_STEP`` to or from the step's reward. The store records
+each as such (``run.db``'s ``interventions``), beside the supervisor table's own choices.
 """
 
 from __future__ import annotations
@@ -20,16 +27,21 @@ import signal
 from collections.abc import Callable
 from pathlib import Path
 
-from robotctl.build import build_env
+import numpy as np
+
+from robotctl.build import build, build_env
 from robotctl.commands import check_out
-from robotctl.config import load_config
-from robotctl.deds import ACTIONS
+from robotctl.config import RunConfig, load_config
+from robotctl.deds import ACTIONS, Deds
 from robotctl.env import RobotEnv
+from robotctl.errors import ConfigError, RobotctlError
+from robotctl.explore import Choice, Reviewed
 from robotctl.supervisor import SupervisorTable
-from robotctl.tasks.corridor import action_vector
+from robotctl.tasks.corridor import action_code, action_vector
 
 HELP = "drive the corridor task's moves with the arrow keys and record a supervisor table"
 EXAMPLE = "robotctl teleop --driver 'sim://corridor?seed=0' --record supervisor.json"
+REWARD_STEP = 100.0  # what one + or - adds to a step's reward
 KEYS = {curses.KEY_UP: "forward", curses.KEY_RIGHT: "right", curses.KEY_LEFT: "left",
         curses.KEY_DOWN: "stop", ord(" "): "stop"}
 
@@ -40,7 +52,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record", required=True, type=Path, metavar="FILE",
                    help="supervisor table (JSON) to append the driven (state, action) pairs to")
     p.add_argument("--config", type=Path, default=None,
-                   help="TOML file ([corridor]: scale, state layout, goal)")
+                   help="TOML file ([corridor]: scale, state layout, goal; [explore] and "
+                   "[tabular] with --learn)")
+    p.add_argument("--learn", type=Path, default=None, metavar="DIR",
+                   help="let the robot learn into run directory DIR while you accept (Enter), "
+                   "veto (v), replace (arrows) or reward (+/-) each of its moves")
+    p.add_argument("--episodes", type=int, default=1, help="with --learn: episodes (default 1)")
+    p.add_argument("--force", action="store_true", help="with --learn: replace a run in DIR")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,10 +66,13 @@ def run(args: argparse.Namespace) -> int:
     base = load_config(args.config)
     config = dataclasses.replace(base, run=dataclasses.replace(
         base.run, task="corridor", driver=args.driver, clock="lockstep"))
+    source = str(args.config or "defaults")
     # a hung-up terminal unwinds like SIGTERM: the handler robotctl.cli installed for it
     previous = signal.signal(signal.SIGHUP, signal.getsignal(signal.SIGTERM))
     try:
-        with build_env(config, source=str(args.config or "defaults")) as env:
+        if args.learn is not None:
+            return _learn(args, config, source)
+        with build_env(config, source=source) as env:
             table = (SupervisorTable.load(args.record, env.task.deds) if args.record.exists()
                      else SupervisorTable(env.task.deds))
             recorded = _in_curses(lambda screen: _drive(screen, env, table, args.record))
@@ -59,6 +80,78 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGHUP, previous)
     print(f"recorded {recorded} moves into {args.record}; motors stopped")
     return 0
+
+
+class Released(RobotctlError):
+    """The person quit a supervised learning session (q)."""
+
+
+def _learn(args: argparse.Namespace, config: RunConfig, source: str) -> int:
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes: expected an integer >= 1, got {args.episodes}")
+    config = dataclasses.replace(
+        config,
+        run=dataclasses.replace(config.run, learner="tabular", episodes=args.episodes,
+                                eval_episodes=0),
+        explore=dataclasses.replace(config.explore, mode="supervised",
+                                    supervisor=str(args.record) if args.record.exists() else ""))
+    with build(config, out=args.learn, force=args.force, source=source) as run:
+        table = (SupervisorTable.load(args.record, run.env.task.deds) if args.record.exists()
+                 else SupervisorTable(run.env.task.deds))
+
+        def session(screen: curses.window) -> str:
+            run.controller.review = CursesReview(screen, run.env.task.deds, table, args.record)
+            try:
+                run.execute()
+            except Released:
+                return "released"
+            return "finished"
+
+        how = _in_curses(session)
+    print(f"learning {how}; {args.learn}/run.db holds it; motors stopped")
+    return 0
+
+
+class CursesReview:
+    """The person's side of ``--learn``: every chosen move is shown and waits for a key."""
+
+    def __init__(self, screen: curses.window, deds: Deds, table: SupervisorTable,
+                 path: Path) -> None:
+        self.screen, self.deds, self.table, self.path = screen, deds, table, path
+        screen.keypad(True)
+
+    def review(self, state: np.ndarray, choice: Choice, *, episode: int, step: int) -> Reviewed:
+        code = int(np.asarray(state).reshape(-1)[0])
+        proposed = ACTIONS[action_code(choice.action)]
+        added, message = 0.0, ""
+        while True:
+            s = self.screen
+            s.clear()
+            s.addstr(0, 0, "Enter accept, v veto, arrows: your move, +/- reward, q quit")
+            s.addstr(2, 0, f"episode {episode + 1} step {step + 1}")
+            s.addstr(3, 0, f"state {self.deds.describe(code)}")
+            s.addstr(4, 0, f"proposed: {proposed} ({choice.source})  added reward: {added:+g}")
+            s.addstr(5, 0, message)
+            s.refresh()
+            key = s.getch()
+            if key in (ord("q"), -1):
+                raise Released("released by the person")
+            if key in (10, 13, curses.KEY_ENTER):
+                return Reviewed(choice.action, choice.source, None, added)
+            if key == ord("v"):
+                return Reviewed(action_vector(0), "person", choice.action, added)
+            if key in (ord("+"), ord("-")):
+                added += REWARD_STEP if key == ord("+") else -REWARD_STEP
+                continue
+            name = KEYS.get(key)
+            if name is None:
+                message = f"unknown key {key}"
+            elif not self.deds.allowed(code)[ACTIONS.index(name)]:
+                message = f"{name} is masked here"
+            else:
+                self.table.record(code, ACTIONS.index(name))
+                self.table.save(self.path)
+                return Reviewed(action_vector(ACTIONS.index(name)), "person", None, added)
 
 
 def _in_curses(body: Callable[[curses.window], int]) -> int:
