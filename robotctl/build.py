@@ -329,7 +329,11 @@ def build(
             directory = stack.enter_context(RunDirectory(Path(out), resume=resume, force=force))
             if resume:
                 store = stack.enter_context(RunStore.open(directory.db_path))
-                before = json.loads(json.dumps(store.run_info()["config"]))
+                # the stored config read as this version reads it: a table or key it adds
+                # (absent from an older run's record) takes its default, as that run had it
+                stored = from_mapping(RunConfig, store.run_info()["config"],
+                                      str(directory.db_path))
+                before = json.loads(json.dumps(stored.to_json()))
                 now = json.loads(json.dumps(config.to_json()))
                 if before != now:
                     raise ConfigError(f"{directory.path}: cannot resume with another configuration:"

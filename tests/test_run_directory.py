@@ -138,6 +138,23 @@ def test_resume_refuses_another_configuration(tmp_path, capsys):
     assert len(strict_json(out / "summary.json")["episodes"]) == 1
 
 
+def test_a_run_recorded_before_a_table_or_key_existed_still_resumes(tmp_path, capsys):
+    # an upgrade adds config tables and keys (the daemon resumes its run after one): the stored
+    # config lacks them, and they take their defaults, as the older run had them
+    out = tmp_path / "run"
+    cfg = tmp_path / "short.toml"
+    cfg.write_text("[run]\neval_episodes = 0\n[centre]\nsteps_per_episode = 5\n")
+    assert main(["sim", "--config", str(cfg), "--episodes", "2", "--out", str(out)]) == 0
+    with sqlite3.connect(out / "run.db") as db:
+        stored = json.loads(db.execute("SELECT config FROM runs").fetchone()[0])
+        del stored["corridor"], stored["explore"]["p_supervisor"]
+        stored["run"]["episodes"] = 3
+        db.execute("UPDATE runs SET config = ?", (json.dumps(stored),))
+    capsys.readouterr()
+    assert main(["sim", "--out", str(out), "--resume"]) == 0, capsys.readouterr().err
+    assert len(strict_json(out / "summary.json")["episodes"]) == 3
+
+
 def test_every_file_a_run_writes_is_strict_json_and_follows_the_umask(tmp_path):
     out = tmp_path / "run"
     cfg = tmp_path / "short.toml"
