@@ -19,6 +19,7 @@ file, the key and what was expected. Example::
 from __future__ import annotations
 
 import dataclasses
+import re
 import tomllib
 import types
 import typing
@@ -201,6 +202,16 @@ def _convert(value: Any, kind: Any, where: str) -> Any:
     raise ConfigError(f"{where}: cannot read a value of type {kind}")
 
 
+def _named(data: Any, kind: Any, where: str, table: str) -> dict[str, Any]:
+    """A table of named entries (``dict[str, kind]``: e.g. a reward's estimators), each checked
+    like a key of its own."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: {table}: expected a table, got {data!r}")
+    if dataclasses.is_dataclass(kind):
+        return {k: from_mapping(kind, v, where, f"{table}.{k}") for k, v in data.items()}
+    return {k: _convert(v, kind, f"{where}: {table}.{k}") for k, v in data.items()}
+
+
 def from_mapping(cls: type, data: Any, where: str, table: str = "") -> Any:
     """Build dataclass ``cls`` from a mapping, rejecting unknown keys, wrong types and values out
     of range; errors read ``<where>: <table>.<key>: ...`` (``where`` names the file)."""
@@ -218,6 +229,8 @@ def from_mapping(cls: type, data: Any, where: str, table: str = "") -> Any:
         kind = hints[name]
         if dataclasses.is_dataclass(kind):
             values[name] = from_mapping(kind, value, where, f"{dotted}{name}")
+        elif typing.get_origin(kind) is dict:
+            values[name] = _named(value, typing.get_args(kind)[1], where, f"{dotted}{name}")
         else:
             values[name] = _convert(value, kind, f"{where}: {dotted}{name}")
     try:
@@ -234,7 +247,8 @@ def load_config(path: Path | None) -> RunConfig:
         return RunConfig()
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_text()
+        data = tomllib.loads(text)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such configuration file") from None
     except IsADirectoryError:
@@ -243,4 +257,35 @@ def load_config(path: Path | None) -> RunConfig:
         raise ConfigError(f"{path}: cannot read: {e}") from e
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from e
-    return from_mapping(RunConfig, data, str(path))
+    try:
+        return from_mapping(RunConfig, data, str(path))
+    except ConfigError as e:
+        raise ConfigError(with_line(str(e), str(path), text)) from None
+
+
+_HEADER = re.compile(r"\s*\[\s*([A-Za-z0-9_.\s-]+?)\s*\]\s*(?:#.*)?$")
+_KEY = re.compile(r"\s*([A-Za-z0-9_-]+)\s*=")
+
+
+def with_line(message: str, where: str, text: str) -> str:
+    """``"<where>: <key>: ..."`` as ``"<where>: line N: <key>: ..."``, N the line of the TOML
+    ``text`` that sets ``key`` (or the nearest enclosing table or inline table); unchanged when
+    the message names no key found in the text."""
+    head = f"{where}: "
+    if not message.startswith(head):
+        return message
+    key = message[len(head):].split(":", 1)[0].strip()
+    best, best_len = None, 0
+    table = ""
+    for number, line in enumerate(text.splitlines(), 1):
+        m = _HEADER.match(line)
+        if m:
+            table = ".".join(part.strip() for part in m.group(1).split("."))
+            path = table
+        elif (m := _KEY.match(line)) is not None:
+            path = f"{table}.{m.group(1)}" if table else m.group(1)
+        else:
+            continue
+        if (key == path or key.startswith(path + ".")) and len(path) > best_len:
+            best, best_len = number, len(path)
+    return message if best is None else f"{head}line {best}: {message[len(head):]}"
