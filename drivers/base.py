@@ -147,10 +147,32 @@ class Simulation(Protocol):
         (normalised image coordinates, (0.5, 0.5) the centre). ConfigError if there is none."""
         ...
 
+    def free_pose(self, xy: tuple[float, float], heading_rad: float) -> Pose:
+        """A collision-free pose near the point at fractions ``xy`` of the arena, facing
+        ``heading_rad``."""
+        ...
+
+    def scenario_pose(self, index: int) -> Pose:
+        """The arena's start pose ``index`` (modulo how many it has)."""
+        ...
+
     def calibration_samples(self, colours: Sequence[str] = ()) -> dict[str, np.ndarray]:
         """``(N, 3)`` uint8 Y, U, V samples of each landmark colour (all when empty), taken the
         way a user calibrates a real camera. ConfigError for a colour the world does not have."""
         ...
+
+
+def integrate_arc(pose: Pose, d_left: float, d_right: float, wheel_base_m: float) -> Pose:
+    """``pose`` advanced along the arc that wheel travels ``d_left``, ``d_right`` (m) describe
+    for a differential drive of ``wheel_base_m``; the chord of the arc, exact when both wheels
+    kept constant speeds (odometry from wheel encoders)."""
+    distance = (d_left + d_right) / 2
+    turn = (d_right - d_left) / wheel_base_m
+    chord = distance if abs(turn) < 1e-9 else distance * math.sin(turn / 2) / (turn / 2)
+    x, y, heading = pose
+    mid = heading + turn / 2
+    return (x + chord * math.cos(mid), y + chord * math.sin(mid),
+            math.remainder(heading + turn, math.tau))
 
 
 def check_wheel(name: str, value: float) -> float:

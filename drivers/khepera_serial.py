@@ -56,7 +56,7 @@ from urllib.parse import unquote
 
 import serial
 
-from drivers.base import Driver, DriverURL, Sensors
+from drivers.base import Driver, DriverURL, Sensors, integrate_arc
 from robotctl.errors import (
     ConfigError,
     DriverDisconnected,
@@ -172,14 +172,7 @@ class KheperaSerialDriver(Driver):
         d_left = (positions[0] - self._positions[0]) * METRES_PER_PULSE
         d_right = (positions[1] - self._positions[1]) * METRES_PER_PULSE
         self._positions = positions
-        distance = (d_left + d_right) / 2
-        turn = (d_right - d_left) / WHEEL_BASE_M
-        # chord of the arc: exact when both wheels kept constant speeds between the readings
-        chord = distance if abs(turn) < 1e-9 else distance * math.sin(turn / 2) / (turn / 2)
-        x, y, heading = self._pose
-        mid = heading + turn / 2
-        heading = math.remainder(heading + turn, math.tau)
-        self._pose = (x + chord * math.cos(mid), y + chord * math.sin(mid), heading)
+        self._pose = integrate_arc(self._pose, d_left, d_right, WHEEL_BASE_M)
 
     def _transact(self, command: str, letter: str) -> tuple[int, ...]:
         """Send ``command``, return the values of its ``letter`` reply; resync on garbage."""

@@ -40,7 +40,7 @@ from robotctl.learners import Learner, load_checkpoint, make_learner
 from robotctl.learning import LearnerThread
 from robotctl.loop import Controller, EpisodeResult, StepRecord
 from robotctl.store import RunDirectory, RunStore
-from robotctl.tasks import CentreTask, Task
+from robotctl.tasks import CentreTask, ObstacleTask, Task, WallTask
 from robotctl.vision import ColourClassifier
 
 log = logging.getLogger(__name__)
@@ -67,10 +67,19 @@ def stored_config(directory: Path) -> RunConfig:
     return from_mapping(RunConfig, data, str(Path(directory) / "run.db"))
 
 
+TASK_CLASSES: dict[str, type[Task]] = {
+    "centre": CentreTask, "obstacle": ObstacleTask, "wall": WallTask,
+}
+
+
 def make_task(config: RunConfig, image_size: tuple[int, int]) -> Task:
-    """The task ``config.run.task`` names."""
+    """The task ``config.run.task`` names (``image_size``: the camera's, for camera tasks)."""
     if config.run.task == "centre":
         return CentreTask(config.centre, image_size, config.loop.action_time_s)
+    if config.run.task == "obstacle":
+        return ObstacleTask(config.obstacle)
+    if config.run.task == "wall":
+        return WallTask(config.wall)
     raise ConfigError(f"run.task: unknown task {config.run.task!r}")
 
 
@@ -291,29 +300,33 @@ def build(
                     directory.db_path, config=config.to_json(), seed=spec.seed,
                     versions=versions()))
         simulated = spec.driver_url.startswith("sim:")
-        if spec.camera == "sim" and not simulated:
+        needs_camera = TASK_CLASSES[spec.task].uses_camera
+        if needs_camera and spec.camera == "sim" and not simulated:
             raise ConfigError(f"{source}: run.camera: 'sim' needs a sim:// driver, got "
                               f"{spec.driver_url!r}; name a camera (opencv:0, picamera2, "
                               "replay:DIR)")
-        if not spec.classifier and spec.camera != "sim":
+        if needs_camera and not spec.classifier and spec.camera != "sim":
             raise ConfigError(f"{source}: run.classifier: a real camera needs a colour "
                               "classifier file (make one with robotctl calibrate)")
-        classifier = ColourClassifier.load(Path(spec.classifier)) if spec.classifier else None
+        classifier = ColourClassifier.load(Path(spec.classifier)) if (
+            needs_camera and spec.classifier) else None
 
         sim_options = {"realtime": spec.clock == "realtime"} if simulated else {}
         driver = stack.enter_context(open_driver(spec.driver_url, **sim_options))
         sim = driver.simulation
         camera: Camera | None = None
-        if sim is not None and spec.camera == "sim":
+        image_size = spec.image_size
+        if not needs_camera:
+            pass  # the task senses no colours: no camera, no classifier
+        elif sim is not None and spec.camera == "sim":
             camera, image_size = sim.camera, sim.camera.size
         else:
             from robotctl.vision.cameras import open_camera
 
-            image_size = spec.image_size
             # a replay loops: a run outlasts any recording
             camera = stack.enter_context(
                 open_camera(spec.camera, width=image_size[0], height=image_size[1], loop=True))
-        if classifier is None:
+        if needs_camera and classifier is None:
             classifier = ColourClassifier.fit(sim.calibration_samples())
         task = make_task(config, image_size)
         unknown = [c for c in task.senses.colours if c not in classifier.names]

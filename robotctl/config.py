@@ -36,6 +36,8 @@ from robotctl.learners.table import RasterConfig
 from robotctl.learners.wirefit import WireFitConfig
 from robotctl.tasks import TASKS
 from robotctl.tasks.centre import CentreConfig
+from robotctl.tasks.obstacle import ObstacleConfig
+from robotctl.tasks.wall import WallConfig
 
 CLOCKS = ("lockstep", "realtime")
 
@@ -142,6 +144,8 @@ class RunConfig:
     run: RunSpec = field(default_factory=RunSpec)
     loop: LoopConfig = field(default_factory=LoopConfig)
     centre: CentreConfig = field(default_factory=CentreConfig)
+    obstacle: ObstacleConfig = field(default_factory=ObstacleConfig)
+    wall: WallConfig = field(default_factory=WallConfig)
     wirefit: WireFitConfig = field(default_factory=WireFitConfig)
     raster: RasterConfig = field(default_factory=RasterConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)

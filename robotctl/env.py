@@ -82,6 +82,10 @@ class SimResetter:
     def reset(self, start: Start, *, episode: int, seed: int) -> None:
         if start.pose is not None:
             pose = start.pose
+        elif start.free_xy is not None:
+            pose = self.simulation.free_pose(start.free_xy, start.heading_rad)
+        elif start.marked is not None:
+            pose = self.simulation.scenario_pose(start.marked)
         elif start.landmark is not None and start.landmark_xy is not None:
             pose = self.simulation.pose_for_view(
                 start.landmark, start.landmark_xy, start.heading_rad
@@ -96,6 +100,12 @@ def describe(start: Start) -> str:
     if start.pose is not None:
         x, y, heading = start.pose
         return f"{start.label}: x {x:.2f} m, y {y:.2f} m, heading {math.degrees(heading):.0f} deg"
+    if start.free_xy is not None:
+        u, v = start.free_xy
+        return (f"{start.label}: anywhere free near ({u:.2f}, {v:.2f}) of the arena, heading "
+                f"{math.degrees(start.heading_rad):.0f} deg")
+    if start.marked is not None:
+        return f"{start.label}: on start mark {start.marked}"
     if start.landmark_xy is not None:
         u, v = start.landmark_xy
         return (f"on the start mark, {start.label}, with the {start.landmark} landmark at "

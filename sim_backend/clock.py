@@ -40,6 +40,13 @@ class SimClock:
         self._carry_ns = 0.0  # asked but below a nanosecond, in [-0.5, 0.5]
         self._deadline: float | None = None  # wall-clock deadline, set by the first sleep
 
+    def align(self) -> None:
+        """Move ``now()`` forward to the world's time (at most one physics step; no physics
+        runs), so that what follows does not depend on the phase earlier sleeps left: a placed
+        robot's episode replays exactly whatever durations the episodes before it slept."""
+        self._now_ns = max(self._now_ns, self.world.ticks * self._step_ns)
+        self._carry_ns = 0.0
+
     def now(self) -> float:
         """Simulated seconds: the world's time at creation plus every sleep since."""
         return self._now_ns / _NS

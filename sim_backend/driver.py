@@ -5,6 +5,12 @@ A :class:`SimDriver` is a :class:`~drivers.base.Driver` and also the
 upward camera, placing the robot, and ground-truth colour samples for calibration. It logs every
 wheel command, sensor read, capture and placement with its simulated time (:attr:`SimDriver.events`)
 so tests can check what happened in which order (the newest :data:`EVENT_LOG_LENGTH`).
+
+A Khepera scenario's driver reads like the serial Khepera driver: ``proximity`` the eight IR
+readings in 10-bit units (0..1023, :mod:`sim_backend.sensors`), ``wheel_speeds`` normalised, and
+``odometry`` integrated from wheel encoders of 0.08 mm per pulse (from the pose of the last
+placement; the serial driver's starts at its opening). It has no ``ambient`` light readings and
+no camera. :attr:`SimDriver.collisions` counts the robot's bumps into walls and obstacles.
 """
 
 from __future__ import annotations
@@ -16,12 +22,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.base import Driver, DriverURL, Frame, Pose, Sensors
+from drivers.base import Driver, DriverURL, Frame, Pose, Sensors, integrate_arc
 from robotctl.errors import ConfigError
 from sim_backend.camera import CeilingRenderer, Lighting
 from sim_backend.clock import SimClock
 from sim_backend.scenarios import SCENARIOS, Scenario
+from sim_backend.sensors import IRRing
 from sim_backend.world import World
+
+METRES_PER_PULSE = 0.08e-3  # the Khepera II's wheel encoders
+FREE_MARGIN_M = 0.01  # a free start keeps this far from walls and obstacles
+ROBOTS = {"thymio2": "thymio", "khepera2": "khepera"}  # RobotSpec name -> URL name
 
 EVENT_KINDS = ("wheels", "read", "capture", "place")
 EVENT_LOG_LENGTH = 10_000  # events kept (the newest): a simulator can run for days
@@ -85,14 +96,20 @@ class SimDriver(Driver):
     ) -> None:
         super().__init__(url)
         self.scenario = scenario
-        self.world = World(scenario.robot, width_m=scenario.width_m, height_m=scenario.height_m)
+        self.world = World(scenario.robot, width_m=scenario.width_m, height_m=scenario.height_m,
+                           circles=scenario.circles, segments=scenario.segments,
+                           wall_radius_m=scenario.wall_radius_m)
         self.world.place(scenario.start)
         self.events: collections.deque[SimEvent] = collections.deque(maxlen=EVENT_LOG_LENGTH)
-        renderer = CeilingRenderer(
-            scenario.camera, scenario.patches, lighting=Lighting(noise_std=noise_std), seed=seed
-        )
-        self._camera = SimCamera(self, renderer)
+        self._camera: SimCamera | None = None
+        if scenario.camera is not None:
+            renderer = CeilingRenderer(scenario.camera, scenario.patches,
+                                       lighting=Lighting(noise_std=noise_std), seed=seed)
+            self._camera = SimCamera(self, renderer)
+        self.ir = IRRing(self.world, scenario.ir, seed=seed) if scenario.ir is not None else None
         self._clock = SimClock(self.world, realtime=realtime)
+        self._pulses = (0, 0)
+        self._odometry: Pose = self.world.pose
 
     # -- Driver -------------------------------------------------------------------------------
     def _set_wheels(self, left: float, right: float) -> None:
@@ -101,9 +118,18 @@ class SimDriver(Driver):
 
     def _read(self) -> Sensors:
         self.log("read")
-        return Sensors(
-            time_s=self.world.time_s, wheel_speeds=self.measured_wheels(), odometry=self.pose
-        )
+        if self.ir is None:
+            return Sensors(
+                time_s=self.world.time_s, wheel_speeds=self.measured_wheels(), odometry=self.pose
+            )
+        pulses = tuple(int(math.floor(t / METRES_PER_PULSE)) for t in self.world.wheel_travel_m)
+        d_left, d_right = ((p - q) * METRES_PER_PULSE for p, q in zip(pulses, self._pulses,
+                                                                        strict=True))
+        self._pulses = pulses
+        self._odometry = integrate_arc(self._odometry, d_left, d_right,
+                                       self.world.robot.wheel_base_m)
+        return Sensors(time_s=self.world.time_s, proximity=self.ir.read(),
+                       wheel_speeds=self.measured_wheels(), odometry=self._odometry)
 
     def _close(self) -> None:
         """Nothing to release: the world is garbage-collected."""
@@ -119,13 +145,50 @@ class SimDriver(Driver):
 
     @property
     def camera(self) -> SimCamera:
+        if self._camera is None:
+            raise ConfigError(f"{self.url}: this scenario has no camera (a "
+                              f"{self.scenario.robot.name} with IR sensors)")
         return self._camera
+
+    @property
+    def collisions(self) -> int:
+        """Times the robot has started touching a wall or an obstacle since the driver opened."""
+        return self.world.collisions
 
     def place(self, pose: Pose, *, seed: int | None = None) -> None:
         self.world.place(pose)
+        self._clock.align()
         if seed is not None:
-            self._camera.renderer.reseed(seed)
+            if self._camera is not None:
+                self._camera.renderer.reseed(seed)
+            if self.ir is not None:
+                self.ir.reseed(seed)
+        self._odometry = self.world.pose
+        self._pulses = tuple(int(math.floor(t / METRES_PER_PULSE))
+                             for t in self.world.wheel_travel_m)
         self.log("place")
+
+    def free_pose(self, xy: tuple[float, float], heading_rad: float) -> Pose:
+        """A collision-free pose (at least 10 mm from everything) facing ``heading_rad``: the
+        arena point at fractions ``xy`` of its width and height if free, else the first free
+        one on a 5 mm grid in growing squares around it."""
+        w = self.world
+        x0, y0 = xy[0] * w.width_m, xy[1] * w.height_m
+        step = 0.005
+        for ring in range(int(max(w.width_m, w.height_m) / step) + 1):
+            for i in range(-ring, ring + 1):
+                for j in range(-ring, ring + 1):
+                    if max(abs(i), abs(j)) != ring:
+                        continue
+                    x, y = x0 + i * step, y0 + j * step
+                    if w.is_free(x, y, FREE_MARGIN_M):
+                        return (x, y, heading_rad)
+        raise ConfigError(f"{self.url}: no free place for the robot in this arena")
+
+    def scenario_pose(self, index: int) -> Pose:
+        """The scenario's start pose ``index`` (modulo how many it has)."""
+        starts = self.scenario.starts or (self.scenario.start,)
+        return starts[index % len(starts)]
 
     def pose_for_view(
         self, landmark: str, image_xy: tuple[float, float], heading_rad: float
@@ -145,7 +208,7 @@ class SimDriver(Driver):
 
     def calibration_samples(self, colours: Sequence[str] = ()) -> dict[str, np.ndarray]:
         """Sample each patch from three poses near it under gains 0.85, 1.0 and 1.15."""
-        renderer = self._camera.renderer
+        renderer = self.camera.renderer
         patches = {p.name: p for p in self.scenario.patches}
         unknown = [c for c in colours if c not in patches]
         if unknown:
@@ -190,13 +253,19 @@ class SimDriver(Driver):
 
 
 def open_url(url: DriverURL, *, realtime: bool = False) -> SimDriver:
-    """``sim://<scenario>?seed=N&noise=S``: a simulated robot in a named scenario."""
+    """``sim://<scenario>?seed=N&noise=S&robot=R``: a simulated robot in a named scenario
+    (``robot``, if given, must be the scenario's: ``thymio`` or ``khepera``)."""
     scenario = SCENARIOS.get(url.host)
     if scenario is None:
         raise ConfigError(
             f"driver URL {url.text!r}: unknown scenario {url.host!r}, expected one of "
             + ", ".join(sorted(SCENARIOS))
         )
+    robot = url.take("robot")
+    has = ROBOTS[scenario.robot.name]
+    if robot is not None and robot != has:
+        raise ConfigError(f"driver URL {url.text!r}: robot {robot!r}: the {url.host} scenario "
+                          f"simulates a {has}")
     seed = url.take_int("seed", 0, lo=0)
     noise = url.take_float("noise", 2.0, lo=0.0, hi=50.0)
     url.finish()

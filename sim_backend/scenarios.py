@@ -1,11 +1,23 @@
-"""Named simulated set-ups: the arena, the ceiling patches and the camera for each task."""
+"""Named simulated set-ups: the arena, its obstacles, and the camera or IR sensors for each task.
+
+Thymio scenarios (``centre``, ``colours``) have a ceiling and an upward camera; Khepera scenarios
+(``obstacle``, ``constrained``, ``wall``) have IR proximity sensors and no camera:
+
+* ``obstacle``: a 0.8 m x 0.8 m open arena with six round obstacles (25-40 mm) and a block;
+* ``constrained``: a 0.5 m x 0.5 m arena crowded with small 8 mm pins, 0.1 m apart;
+* ``wall``: a wall-following course, a 0.9 m x 0.6 m room whose walls have two bays and a
+  corner block to follow around (starts by the wall, which is on the robot's right).
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from sim_backend.camera import CeilingPatch, PinholeCamera
-from sim_backend.robots import THYMIO2, RobotSpec
+from sim_backend.robots import KHEPERA2, THYMIO2, RobotSpec
+from sim_backend.sensors import IRSpec
+from sim_backend.world import Circle, Segment
 
 
 @dataclass(frozen=True)
@@ -18,14 +30,24 @@ class Scenario:
         patches: coloured discs on the ceiling.
         camera: the upward camera (its ``ceiling_height_m`` is the ceiling above the lens).
         start: the robot's pose when the world is built, (x m, y m, heading rad).
+        circles, segments: obstacles and walls inside the arena.
+        wall_radius_m: half the thickness of the border and walls, m.
+        ir: the robot's IR ring, or None (Thymio scenarios: none simulated).
+        starts: poses episodes may start from (used by tasks that start by a wall); empty:
+            anywhere free.
     """
 
     robot: RobotSpec
     width_m: float
     height_m: float
     patches: tuple[CeilingPatch, ...]
-    camera: PinholeCamera = field(default_factory=PinholeCamera)
+    camera: PinholeCamera | None = field(default_factory=PinholeCamera)
     start: tuple[float, float, float] = (2.0, 2.0, 0.0)
+    circles: tuple[Circle, ...] = ()
+    segments: tuple[Segment, ...] = ()
+    wall_radius_m: float = 0.02
+    ir: IRSpec | None = None
+    starts: tuple[tuple[float, float, float], ...] = ()
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -54,3 +76,32 @@ SCENARIOS: dict[str, Scenario] = {
         start=(2.0, 2.0, 0.0),
     ),
 }
+
+_PINS = tuple(((0.05 + 0.1 * i + 0.05 * (j % 2), 0.05 + 0.1 * j), 0.004)
+              for j in range(5) for i in range(4 + (j % 2 == 0)) if (i, j) != (2, 2))
+
+SCENARIOS.update({
+    "obstacle": Scenario(
+        robot=KHEPERA2, width_m=0.8, height_m=0.8, patches=(), camera=None,
+        start=(0.4, 0.4, 0.0), wall_radius_m=0.005, ir=IRSpec(),
+        circles=(((0.2, 0.2), 0.03), ((0.6, 0.25), 0.04), ((0.25, 0.6), 0.025),
+                 ((0.55, 0.6), 0.03), ((0.4, 0.15), 0.025), ((0.7, 0.45), 0.025)),
+        segments=(((0.1, 0.4), (0.2, 0.4)),),
+    ),
+    "constrained": Scenario(
+        robot=KHEPERA2, width_m=0.5, height_m=0.5, patches=(), camera=None,
+        start=(0.25, 0.25, 0.0), wall_radius_m=0.005, ir=IRSpec(), circles=_PINS,
+    ),
+    "wall": Scenario(
+        robot=KHEPERA2, width_m=0.9, height_m=0.6, patches=(), camera=None,
+        start=(0.45, 0.57, 0.0), wall_radius_m=0.005, ir=IRSpec(),
+        # two bays in the south wall and a block in the north-east corner
+        segments=(((0.25, 0.0), (0.25, 0.12)), ((0.25, 0.12), (0.4, 0.12)),
+                  ((0.4, 0.12), (0.4, 0.0)), ((0.6, 0.0), (0.6, 0.08)),
+                  ((0.6, 0.08), (0.7, 0.08)), ((0.7, 0.08), (0.7, 0.0)),
+                  ((0.75, 0.6), (0.75, 0.45)), ((0.75, 0.45), (0.9, 0.45))),
+        # 15 mm from a wall, facing along it with the wall on the right (counter-clockwise)
+        starts=((0.12, 0.048, 0.0), (0.852, 0.25, math.pi / 2), (0.5, 0.552, math.pi),
+                (0.048, 0.35, -math.pi / 2)),
+    ),
+})

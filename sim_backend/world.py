@@ -6,6 +6,11 @@ motors' strength) make the robot follow it (pymunk's top-down-friction recipe). 
 robot drives exactly like its kinematics; against a wall the bounded motor loses and the robot
 stops.
 
+Obstacles are static circles and wall segments besides the border. Every time the robot's body
+starts touching a wall or an obstacle counts one collision (:attr:`World.collisions`). The wheels'
+travel (m, left and right, from the body's motion) is integrated per physics step
+(:attr:`World.wheel_travel_m`): what wheel encoders count.
+
 Time advances only in whole physics steps (:meth:`World.step`, :meth:`World.advance`) and is counted
 as an integer (:attr:`World.ticks`): ``time_s`` is ``ticks * physics_dt_s``, never a running float
 sum, so a long run does not drift and equal step counts give equal times.
@@ -21,6 +26,14 @@ from sim_backend.robots import RobotSpec
 
 _WALL_RADIUS_M = 0.02
 _MOTOR_FORCE_N = 5.0  # far more than moving 0.27 kg needs, far less than a wall resists
+_ROBOT_TYPE = 1  # pymunk collision type of the robot's body
+ROBOT_FILTER = pymunk.ShapeFilter(group=1)
+"""Shape filter that leaves the robot's own body out of a query (its sensors see past it)."""
+
+Circle = tuple[tuple[float, float], float]
+"""A round obstacle: ((x m, y m), radius m)."""
+Segment = tuple[tuple[float, float], tuple[float, float]]
+"""A wall: its two end points, m (thickness: the border's, 40 mm)."""
 
 Pose = tuple[float, float, float]
 """(x m, y m, heading rad CCW from world +x)."""
@@ -33,10 +46,15 @@ class World:
         robot: the robot's geometry.
         width_m, height_m: arena size, m.
         physics_dt_s: fixed physics time step, s (sub-steps of every ``advance``).
+        circles: round obstacles.
+        segments: walls inside the arena.
+        wall_radius_m: half the thickness of the border and the walls, m.
     """
 
     def __init__(
-        self, robot: RobotSpec, *, width_m: float, height_m: float, physics_dt_s: float = 0.01
+        self, robot: RobotSpec, *, width_m: float, height_m: float, physics_dt_s: float = 0.01,
+        circles: tuple[Circle, ...] = (), segments: tuple[Segment, ...] = (),
+        wall_radius_m: float = _WALL_RADIUS_M,
     ) -> None:
         self.robot = robot
         self.width_m, self.height_m = width_m, height_m
@@ -45,17 +63,25 @@ class World:
         self.physics_dt_s = physics_dt_s
         self.ticks = 0  # physics steps integrated since the world was made
         self.wheels = (0.0, 0.0)
+        self.collisions = 0  # times the robot started touching a wall or an obstacle
+        self.wheel_travel_m = [0.0, 0.0]  # (left, right) distance the wheels rolled, m
         self.space = pymunk.Space()
         self.space.collision_slop = 0.0005  # m; pymunk's default (0.1) suits pixels, not metres
         corners = [(0, 0), (width_m, 0), (width_m, height_m), (0, height_m)]
-        for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
-            wall = pymunk.Segment(self.space.static_body, a, b, _WALL_RADIUS_M)
-            wall.friction = 0.0
-            self.space.add(wall)
+        walls = [*zip(corners, corners[1:] + corners[:1], strict=True), *segments]
+        static = [pymunk.Segment(self.space.static_body, a, b, wall_radius_m) for a, b in walls]
+        static += [pymunk.Circle(self.space.static_body, r, c) for c, r in circles]
+        for shape in static:
+            shape.friction = 0.0
+            self.space.add(shape)
         moment = pymunk.moment_for_circle(robot.mass_kg, 0, robot.radius_m)
         self.body = pymunk.Body(robot.mass_kg, moment)
         shape = pymunk.Circle(self.body, robot.radius_m)
         shape.friction = 0.0
+        shape.collision_type = _ROBOT_TYPE
+        shape.filter = ROBOT_FILTER
+        self.robot_shape = shape
+        self.space.on_collision(_ROBOT_TYPE, 0, begin=self._bumped)
         self.control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         pivot = pymunk.PivotJoint(self.control, self.body, (0, 0), (0, 0))
         pivot.max_bias = 0.0  # match velocities only: a motor, not a spring to a position
@@ -65,6 +91,18 @@ class World:
         gear.max_force = _MOTOR_FORCE_N * robot.wheel_base_m / 2
         self.space.add(self.body, shape, self.control, pivot, gear)
         self.place((width_m / 2, height_m / 2, 0.0))
+
+    def _bumped(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        self.collisions += 1
+
+    def is_free(self, x: float, y: float, margin_m: float) -> bool:
+        """The robot at (x, y) would be at least ``margin_m`` from every wall and obstacle."""
+        r = self.robot.radius_m
+        if not (r + margin_m <= x <= self.width_m - r - margin_m
+                and r + margin_m <= y <= self.height_m - r - margin_m):
+            return False
+        hit = self.space.point_query_nearest((x, y), r + margin_m, ROBOT_FILTER)
+        return hit is None
 
     @property
     def time_s(self) -> float:
@@ -110,3 +148,8 @@ class World:
             self.control.angular_velocity = w
             self.space.step(self.physics_dt_s)
             self.ticks += 1
+            (vx, vy), a = self.body.velocity, self.body.angle
+            forward = (vx * math.cos(a) + vy * math.sin(a)) * self.physics_dt_s
+            turn = self.body.angular_velocity * self.robot.wheel_base_m / 2 * self.physics_dt_s
+            self.wheel_travel_m[0] += forward - turn
+            self.wheel_travel_m[1] += forward + turn

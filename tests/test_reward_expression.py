@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robotctl.config import with_line
+from robotctl.config import load_config, with_line
 from robotctl.errors import ConfigError
 from robotctl.reward.expression import EstimatorSpec, RewardConfig, compile_reward
 
@@ -37,7 +37,7 @@ PREV = {"ir": np.array([0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.3, 0.2])}
     (EstimatorSpec("ir", kind="maximum", difference=True), 0.0, 0.5 - 0.5),
 ])
 def test_estimator_values_on_known_readings(spec, current, with_previous):
-    f = compile_reward(RewardConfig(estimators={"g": spec}))
+    f = compile_reward(RewardConfig(positive="g < 1", estimators={"g": spec}))
     assert f.values(CUR)["g"] == pytest.approx(current)
     assert f.values(CUR, PREV)["g"] == pytest.approx(with_previous)
 
@@ -110,3 +110,29 @@ def test_parser_errors_name_the_key_column_and_expectation(positive, match):
 def test_with_line_leaves_messages_without_a_known_key_alone():
     assert with_line("f: nothing here", "f", "[run]\nseed = 1\n") == "f: nothing here"
     assert with_line("f: run.seed: bad", "f", "[run]\nseed = 1\n") == "f: line 2: run.seed: bad"
+def test_config_errors_of_the_reward_table_name_file_line_and_key(tmp_path):
+    path = tmp_path / "run.toml"
+    path.write_text('[run]\nseed = 1\n\n[obstacle.reward]\npriority = "positive"\n'
+                    'positive = "rho < theta_x"\n')
+    with pytest.raises(ConfigError, match=(
+            f"^{path}: line 6: obstacle.reward.positive: column 1: expected an estimator")):
+        load_config(path)
+    path.write_text('[obstacle.reward.estimators]\nrho = { sensor = "ir", kind = "median" }\n')
+    with pytest.raises(ConfigError, match=(
+            f"^{path}: line 2: obstacle.reward.estimators.rho.kind: expected one of integral")):
+        load_config(path)
+    path.write_text('[obstacle.reward.parameters]\ntheta = "high"\n')
+    with pytest.raises(ConfigError, match=(
+            f"^{path}: line 2: obstacle.reward.parameters.theta: expected a number")):
+        load_config(path)
+
+
+def test_a_reward_table_loads_into_the_task_config(tmp_path):
+    path = tmp_path / "run.toml"
+    path.write_text('[obstacle.reward]\nnegative = "front > theta"\n'
+                    '[obstacle.reward.estimators]\nfront = { sensor = "ir", kind = "maximum", '
+                    'index = [0, 1, 2, 3, 4, 5] }\n[obstacle.reward.parameters]\ntheta = 0.9\n')
+    reward = load_config(path).obstacle.reward
+    f = compile_reward(reward)
+    assert f.reward({"ir": np.array([0, 0, 0.95, 0, 0, 0, 1, 1])}) == -1.0
+    assert f.reward({"ir": np.array([0, 0, 0.5, 0, 0, 0, 1, 1])}) == 0.0

@@ -97,6 +97,9 @@ class RewardConfig:
     parameters: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        require("positive", self.positive, bool(self.positive.strip() or self.negative.strip()),
+                "a constraint list in positive or negative (a reward table replaces the "
+                "task's RF; change only its parameters with --rf-params)")
         require("priority", self.priority, self.priority in PRIORITIES,
                 f"one of {', '.join(PRIORITIES)}")
         for name, value in self.parameters.items():
@@ -326,7 +329,11 @@ class RewardFunction:
 
     def reward(self, current: Readings, previous: Readings | None = None) -> float:
         """``prior(c+, c-)`` when either list holds, else 0."""
-        plus, minus = self.lists(self.values(current, previous))
+        return self.reward_of(self.values(current, previous))
+
+    def reward_of(self, values: dict[str, float]) -> float:
+        """The reward for estimator values (:meth:`values`)."""
+        plus, minus = self.lists(values)
         if plus and minus:
             return 1.0 if self.config.priority == "positive" else -1.0
         return 1.0 if plus else -1.0 if minus else 0.0

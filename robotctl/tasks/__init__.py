@@ -2,9 +2,12 @@
 
 from robotctl.tasks.base import Detections, Observation, Senses, Start, Task
 from robotctl.tasks.centre import CentreConfig, CentreTask
+from robotctl.tasks.obstacle import ObstacleConfig, ObstacleTask
+from robotctl.tasks.wall import WallConfig, WallTask
 
-TASKS = ("centre",)
+TASKS = ("centre", "obstacle", "wall")
 
 __all__ = [
-    "TASKS", "CentreConfig", "CentreTask", "Detections", "Observation", "Senses", "Start", "Task",
+    "TASKS", "CentreConfig", "CentreTask", "Detections", "ObstacleConfig", "ObstacleTask",
+    "Observation", "Senses", "Start", "Task", "WallConfig", "WallTask",
 ]

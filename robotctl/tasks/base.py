@@ -58,6 +58,10 @@ class Start:
         pose: absolute pose (x m, y m, heading rad), or None for a landmark start.
         landmark: colour of the landmark that fixes the start, or None.
         landmark_xy: where it appears, normalised image coordinates in [0, 1].
+        free_xy: anywhere free near this point, fractions in [0, 1] of the arena's width and
+            height, facing ``heading_rad``, or None.
+        marked: the arena's start mark number ``marked`` (modulo how many it has; the wall
+            course's marks are by a wall, facing along it), or None.
     """
 
     label: str
@@ -65,6 +69,8 @@ class Start:
     pose: Pose | None = None
     landmark: str | None = None
     landmark_xy: tuple[float, float] | None = None
+    free_xy: tuple[float, float] | None = None
+    marked: int | None = None
 
 
 @dataclass(frozen=True)
@@ -97,6 +103,9 @@ class Task(ABC):
     """Lower and upper bound of every state component (a Gymnasium adapter's space)."""
     steps_per_episode: int
     senses: Senses
+    uses_camera: bool = True
+    """Whether the task needs the camera (false: the env opens none; ``senses.colours`` is
+    empty)."""
 
     @abstractmethod
     def start(self, rng: np.random.Generator) -> Start:

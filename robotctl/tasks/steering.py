@@ -1,0 +1,91 @@
+"""The Khepera tasks' common part (seed 000, ch. 5): IR state, a steering action, an RF reward.
+
+State: the eight IR proximity readings normalised to [0, 1] (10-bit units / 1023; index 0 is the
+seed's s1, the left sensor; 5 the right one, 6 and 7 the rear). Action: one component in [-1, 1],
+a deviation of ``action * max_turn_rad`` (positive: to the left), turned on the spot, followed by
+a forward move of ``forward_m`` (stop-and-go: the env stops and senses afterwards). Reward: the
+task's RF expression (:mod:`robotctl.reward.expression`) over the sensor ``ir`` and its previous
+reading. Metrics per step: every estimator's value; the episodes never end early (outcome
+"timeout" at ``steps_per_episode``). No camera.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from drivers.base import Sensors
+from robotctl.checks import finite, require
+from robotctl.errors import DriverError
+from robotctl.motion import Motion
+from robotctl.reward.expression import RewardConfig, RewardFunction, compile_reward
+from robotctl.tasks.base import Detections, Observation, Senses, Task
+
+IR_SENSORS = 8
+IR_FULL_SCALE = 1023.0
+
+
+def check_motion(config: object) -> None:
+    """Range checks of the motion fields every steering task config has."""
+    c = config
+    require("steps_per_episode", c.steps_per_episode, c.steps_per_episode >= 1, "an integer >= 1")
+    require("max_turn_rad", c.max_turn_rad, finite(c.max_turn_rad) and 0 < c.max_turn_rad
+            <= math.pi, "an angle in (0, pi] rad")
+    require("forward_m", c.forward_m, finite(c.forward_m) and c.forward_m > 0, "a distance > 0 m")
+    require("speed", c.speed, 0 < c.speed <= 1, "a normalised wheel speed in (0, 1]")
+    require("wheel_base_m", c.wheel_base_m, finite(c.wheel_base_m) and c.wheel_base_m > 0,
+            "a distance > 0 m")
+    require("max_speed_mps", c.max_speed_mps, finite(c.max_speed_mps) and c.max_speed_mps > 0,
+            "a speed > 0 m/s")
+
+
+class SteeringTask(Task):
+    """Steer, then move forward, rewarded by an RF over the IR ring; see the module docstring.
+
+    ``config`` carries ``steps_per_episode``, ``max_turn_rad``, ``forward_m``, ``speed``
+    (normalised wheel speed of both parts of the move), ``wheel_base_m``, ``max_speed_mps``
+    (the robot's, to time the move) and ``reward`` (the RF).
+    """
+
+    state_dim = IR_SENSORS
+    action_dim = 1
+    state_bounds = (0.0, 1.0)
+    uses_camera = False
+
+    def __init__(self, config) -> None:
+        self.config = config
+        self.senses = Senses(sensors=("proximity",))
+        self.steps_per_episode = config.steps_per_episode
+        self.rf: RewardFunction = compile_reward(config.reward)
+        self._previous: dict[str, np.ndarray] | None = None
+
+    @property
+    def reward_config(self) -> RewardConfig:
+        """The RF with its current parameters (as tuned so far)."""
+        c = self.config.reward
+        return RewardConfig(c.positive, c.negative, c.priority, c.estimators,
+                            dict(self.rf.parameters))
+
+    def reset(self) -> None:
+        self._previous = None
+
+    def act(self, action: np.ndarray, motion: Motion) -> None:
+        c = self.config
+        turn = float(np.clip(action, -1.0, 1.0)[0]) * c.max_turn_rad
+        v = c.speed * c.max_speed_mps
+        if turn != 0.0:
+            side = math.copysign(c.speed, turn)
+            motion.drive(-side, side, abs(turn) * c.wheel_base_m / 2 / v)
+        motion.drive(c.speed, c.speed, c.forward_m / v)
+
+    def observe(self, detections: Detections, sensors: Sensors | None) -> Observation:
+        proximity = sensors.proximity if sensors is not None else ()
+        if len(proximity) != IR_SENSORS:
+            raise DriverError(f"task {self.name!r} needs {IR_SENSORS} IR proximity readings, "
+                              f"the robot gave {len(proximity)} (a Khepera's ring)")
+        ir = np.clip(np.asarray(proximity, dtype=float) / IR_FULL_SCALE, 0.0, 1.0)
+        readings = {"ir": ir}
+        values = self.rf.values(readings, self._previous)
+        self._previous = readings
+        return Observation(ir, self.rf.reward_of(values), metrics=values)

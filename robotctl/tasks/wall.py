@@ -1,0 +1,57 @@
+"""Khepera right-wall following (seed 000, sec. 5): keep the wall on the right at a steady
+distance.
+
+A :class:`~robotctl.tasks.steering.SteeringTask` whose RF watches the right sensor ``s6``
+(index 5)::
+
+    +1 if |s6(t) - s6(t-1)| < theta_plus;  -1 if s6 < theta_minus;  0 otherwise
+
+Episodes start on one of the arena's start marks (the simulated course's are 15 mm from a wall,
+facing along it with the wall on the right), chosen at random.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robotctl.reward.expression import EstimatorSpec, RewardConfig
+from robotctl.tasks.base import Start
+from robotctl.tasks.steering import SteeringTask, check_motion
+
+WALL_RF = RewardConfig(
+    positive="dright < theta_plus", negative="right < theta_minus",
+    estimators={"right": EstimatorSpec("ir", index=(5,)),
+                "dright": EstimatorSpec("ir", index=(5,), difference=True, absolute=True)},
+    parameters={"theta_plus": 0.05, "theta_minus": 0.1},
+)
+START_MARKS = 4
+
+
+@dataclass(frozen=True)
+class WallConfig:
+    """The wall-following task (TOML table ``[wall]``, its RF ``[wall.reward]``); the fields
+    are :class:`~robotctl.tasks.obstacle.ObstacleConfig`'s."""
+
+    steps_per_episode: int = 200
+    max_turn_rad: float = math.pi / 4
+    forward_m: float = 0.015
+    speed: float = 0.5
+    wheel_base_m: float = 0.053
+    max_speed_mps: float = 0.08
+    reward: RewardConfig = field(default_factory=lambda: WALL_RF)
+
+    def __post_init__(self) -> None:
+        check_motion(self)
+
+
+class WallTask(SteeringTask):
+    """Right-wall following; see the module docstring."""
+
+    name = "wall"
+
+    def start(self, rng: np.random.Generator) -> Start:
+        k = int(rng.integers(START_MARKS))
+        return Start(label=f"start mark {k}", heading_rad=0.0, marked=k)

@@ -1,0 +1,166 @@
+"""The simulated Khepera: IR ring, collisions, encoders, arenas, and the obstacle / wall tasks
+on it through build() (no camera)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers import DriverError, Sensors, open_driver
+from robotctl.build import build
+from robotctl.config import RunConfig, RunSpec
+from robotctl.errors import ConfigError
+from robotctl.store import RunStore
+from robotctl.tasks import ObstacleConfig, ObstacleTask, WallConfig, WallTask
+from sim_backend.scenarios import SCENARIOS
+
+
+def test_khepera_reads_eight_ir_values_in_10_bit_units_and_has_no_camera():
+    with open_driver("sim://obstacle?robot=khepera&seed=1") as d:
+        s = d.read()
+        assert len(s.proximity) == 8 and s.ambient == ()
+        assert all(0 <= v <= 1023 and v == int(v) for v in s.proximity)
+        assert max(s.proximity) < 80, "nothing within 50 mm of the start: baseline and noise"
+        with pytest.raises(ConfigError, match="no camera"):
+            _ = d.camera
+    assert d.commands[-1][1:] == (0.0, 0.0), "close() must stop the motors"
+
+
+def test_robot_option_must_match_the_scenario():
+    with pytest.raises(ConfigError, match="robot 'thymio': the obstacle scenario simulates a "
+                                          "khepera"):
+        open_driver("sim://obstacle?robot=thymio")
+    open_driver("sim://centre?robot=thymio").close()
+
+
+@pytest.mark.parametrize("bearing, sensors", [
+    (0.0, (2, 3)), (-math.pi / 2, (5,)), (math.pi / 2, (0,)), (math.pi, (6, 7)),
+])
+def test_the_sensor_facing_an_obstacle_reads_high(bearing, sensors):
+    # the obstacle at (0.2, 0.2), radius 30 mm, 10 mm from the body's edge at ``bearing`` from
+    # the robot's heading (0.3 rad)
+    with open_driver("sim://obstacle?seed=0") as d:
+        r, heading = 0.03 + 0.0275 + 0.01, 0.3
+        x = 0.2 - r * math.cos(heading + bearing)
+        y = 0.2 - r * math.sin(heading + bearing)
+        d.place((x, y, heading))
+        p = np.array(d.read().proximity)
+        assert p[list(sensors)].min() > 500
+        assert np.delete(p, list(sensors)).max() < 200
+
+
+def test_bumps_are_counted_and_free_driving_is_not():
+    with open_driver("sim://obstacle?seed=0") as d:
+        d.place((0.4, 0.45, 0.0))
+        d.set_wheels(0.5, 0.5)
+        d.clock.sleep(1.0)
+        assert d.collisions == 0
+        d.place((0.2, 0.12, math.pi / 2))  # 80 mm south of the obstacle's centre, facing it
+        d.clock.sleep(2.0)
+        assert d.collisions == 1
+        assert d.pose[1] < 0.2 - 0.03 - 0.0275 + 0.002, "the obstacle stops the robot"
+
+
+def test_odometry_comes_from_the_encoders():
+    with open_driver("sim://obstacle?seed=0") as d:
+        d.place((0.4, 0.45, 0.0))
+        d.set_wheels(0.5, 0.3)
+        d.clock.sleep(1.5)
+        d.stop()
+        d.clock.sleep(0.1)
+        x, y, heading = d.read().odometry
+        tx, ty, th = d.pose
+        assert (x, y) == pytest.approx((tx, ty), abs=0.001) and heading == pytest.approx(th,
+                                                                                         abs=0.02)
+        assert (x, y) != (0.4, 0.45)
+
+
+@pytest.mark.parametrize("name", ["obstacle", "constrained", "wall"])
+def test_free_poses_and_start_marks_are_free(name):
+    with open_driver(f"sim://{name}") as d:
+        w = d.world
+        for u in (0.1, 0.5, 0.9):
+            x, y, _ = d.free_pose((u, u), 0.0)
+            assert w.is_free(x, y, 0.0099)
+        for k in range(len(SCENARIOS[name].starts)):
+            x, y, _ = d.scenario_pose(k)
+            assert w.is_free(x, y, 0.005)
+    assert all(r == 0.004 for _, r in SCENARIOS["constrained"].circles)
+
+
+def reading(values):
+    return Sensors(time_s=0.0, proximity=tuple(values))
+
+
+def test_obstacle_task_normalises_ir_and_rewards_by_its_rf():
+    t = ObstacleTask(ObstacleConfig())
+    t.reset()
+    far = t.observe({}, reading([0] * 8))
+    assert far.state.shape == (8,) and far.reward == 1.0  # d(rho) = 0 < 0.2 (first step)
+    near = t.observe({}, reading([1023] * 6 + [0, 0]))
+    assert near.state == pytest.approx([1] * 6 + [0, 0])
+    assert near.metrics["rho"] == pytest.approx(6.0) and near.metrics["drho"] == pytest.approx(6)
+    assert near.reward == -1.0  # rho 6 > 1.8 and d(rho) 6 >= 0.2
+    receding = t.observe({}, reading([600] * 6 + [0, 0]))
+    assert receding.reward == 1.0  # rho still > 1.8 but d(rho) < 0.2: the reward has priority
+    with pytest.raises(DriverError, match="needs 8 IR proximity readings, the robot gave 7"):
+        t.observe({}, reading([0] * 7))
+
+
+def test_wall_task_rf_watches_the_right_sensor():
+    t = WallTask(WallConfig())
+    t.reset()
+    assert t.observe({}, reading([0] * 5 + [500, 0, 0])).reward == 1.0
+    assert t.observe({}, reading([0] * 5 + [520, 0, 0])).reward == 1.0   # |d s6| 0.02 < 0.05
+    assert t.observe({}, reading([0] * 5 + [900, 0, 0])).reward == 0.0
+    assert t.observe({}, reading([0] * 8)).reward == -1.0                 # s6 0 < 0.1
+
+
+class Recorder:
+    def __init__(self):
+        self.calls = []
+
+    def drive(self, left, right, seconds):
+        self.calls.append((left, right, seconds))
+
+
+def test_the_action_turns_on_the_spot_then_moves_forward():
+    m = Recorder()
+    ObstacleTask(ObstacleConfig()).act(np.array([0.5]), m)
+    (l1, r1, t1), (l2, r2, t2) = m.calls
+    assert (l1, r1) == (-0.5, 0.5) and (l2, r2) == (0.5, 0.5)
+    assert t1 == pytest.approx(math.pi / 4 * 0.053 / 2 / 0.04)  # 45 deg at 0.04 m/s wheels
+    assert t2 == pytest.approx(0.02 / 0.04)
+    m = Recorder()
+    ObstacleTask(ObstacleConfig()).act(np.array([0.0]), m)
+    assert len(m.calls) == 1
+
+
+def test_obstacle_runs_through_build_without_a_camera_and_stores_its_rf(tmp_path):
+    config = RunConfig(run=RunSpec(task="obstacle", learner="random", episodes=1,
+                                   eval_episodes=0),
+                       obstacle=ObstacleConfig(steps_per_episode=5))
+    with build(config, out=tmp_path / "run") as r:
+        assert r.env.camera is None and r.env.classifier is None
+        summary = r.execute()
+    assert summary["episodes"][0]["steps"] == 5
+    with RunStore.open(tmp_path / "run" / "run.db") as store:
+        stored = store.run_info()["config"]["obstacle"]["reward"]
+    assert stored["positive"] == "drho < theta_plus"
+    assert stored["parameters"] == {"theta_plus": 0.2, "theta_minus": 1.8}
+
+
+def test_a_placement_replays_exactly_whatever_the_sleeps_before_it():
+    with open_driver("sim://wall?seed=0") as d:
+        seen = []
+        for _ in range(2):
+            d.place(d.scenario_pose(0), seed=5)
+            d.set_wheels(-0.5, 0.5)
+            d.clock.sleep(0.3)
+            d.set_wheels(0.5, 0.5)
+            d.clock.sleep(0.375)  # 37.5 physics steps: the next sleep starts mid-step
+            d.stop()
+            seen.append((d.pose, d.read().proximity))
+        assert seen[0] == seen[1]
