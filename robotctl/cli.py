@@ -1,9 +1,9 @@
 """The ``robotctl`` command: one subcommand per module in :mod:`robotctl.commands`.
 
-Every subcommand module provides ``HELP`` (one line), ``EXAMPLE`` (a command line),
-``add_arguments(parser)`` and ``run(args) -> int``. Errors robotctl raises on purpose end the
-process with one line on stderr and exit status 1; SIGTERM unwinds like Ctrl-C so that every
-``finally`` (and with it every ``Driver.close()``) runs and the motors stop.
+Every subcommand module (``tune-rf``: ``tune_rf.py``) provides ``HELP`` (one line), ``EXAMPLE``
+(a command line), ``add_arguments(parser)`` and ``run(args) -> int``. Errors robotctl raises on
+purpose end the process with one line on stderr and exit status 1; SIGTERM unwinds like Ctrl-C so
+that every ``finally`` (and with it every ``Driver.close()``) runs and the motors stop.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from robotctl.errors import RobotctlError
 
 COMMANDS = (
     "sim", "run", "ctl", "view", "profile", "calibrate", "plot", "drive", "sensors", "record",
-    "evaluate", "tune",
+    "evaluate", "tune", "tune-rf",
 )
 
 log = logging.getLogger("robotctl")
@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        module = importlib.import_module(f"robotctl.commands.{name}")
+        module = importlib.import_module(f"robotctl.commands.{name.replace('-', '_')}")
         p = sub.add_parser(
             name,
             help=module.HELP,

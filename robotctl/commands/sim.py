@@ -19,6 +19,7 @@ from robotctl.live import LiveRun, StopRequested
 from robotctl.loop import EpisodeResult
 from robotctl.plots import learning_curve
 from robotctl.progress import Progress
+from robotctl.reward.params import RF_TASKS, with_rf_params
 from robotctl.tasks import TASKS
 
 HELP = (
@@ -47,6 +48,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, default=None,
                    help="TOML file of run parameters (tables [run], [loop], [centre], "
                    "[wirefit], [raster], [explore]); flags override [run]")
+    p.add_argument("--rf-params", type=Path, default=None, metavar="FILE",
+                   help="RF parameters for the task's reward (obstacle, wall), e.g. from "
+                   "robotctl tune-rf --json FILE; stored with the run's configuration")
     p.add_argument("--baseline", choices=("random",), default=None,
                    help="also run the random policy with the same seed into "
                    "<out>/baseline-random and plot it alongside")
@@ -77,13 +81,19 @@ def with_flags(config: RunConfig, args: argparse.Namespace) -> RunConfig:
     return dataclasses.replace(config, run=run)
 
 
+def _given(config: RunConfig, args: argparse.Namespace) -> RunConfig:
+    """``config`` with the flags and the ``--rf-params`` file applied."""
+    config = with_flags(config, args)
+    return with_rf_params(config, args.rf_params) if args.rf_params else config
+
+
 def _config(args: argparse.Namespace, out: Path) -> RunConfig:
     if not args.resume:
-        return with_flags(load_config(args.config), args)
+        return _given(load_config(args.config), args)
     if not (out / "run.db").exists():
         raise ConfigError(f"{out}: nothing to resume (no run.db)")
     stored = stored_config(out)
-    given = with_flags(load_config(args.config) if args.config else stored, args)
+    given = _given(load_config(args.config) if args.config else stored, args)
     if given != stored:
         raise ConfigError(f"{out}: --resume continues the run with its own configuration; "
                           "leave out --config and flags that change it")
@@ -92,6 +102,9 @@ def _config(args: argparse.Namespace, out: Path) -> RunConfig:
 
 def run(args: argparse.Namespace) -> int:
     preview = with_flags(load_config(args.config) if not args.resume else RunConfig(), args)
+    if args.rf_params and preview.run.task not in RF_TASKS:
+        raise ConfigError(f"--rf-params: the {preview.run.task} task has no RF expression "
+                          f"(tasks with one: {', '.join(RF_TASKS)})")
     spec = preview.run
     out = args.out or Path("runs") / f"{spec.task}-{spec.learner}-seed{spec.seed}"
     config = _config(args, out)
