@@ -84,7 +84,8 @@ def make_task(config: RunConfig, image_size: tuple[int, int]) -> Task:
 
 
 def _learner_config(config: RunConfig):
-    return {"wirefit": config.wirefit, "raster": config.raster}.get(config.run.learner)
+    return {"wirefit": config.wirefit, "raster": config.raster, "rbf": config.rbf}.get(
+        config.run.learner)
 
 
 def _first_difference(a: object, b: object, where: str = "") -> str:

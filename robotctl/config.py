@@ -32,6 +32,7 @@ from robotctl.env import LoopConfig
 from robotctl.errors import ConfigError
 from robotctl.explore import ExploreConfig
 from robotctl.learners import LEARNERS
+from robotctl.learners.rbf import RBFConfig
 from robotctl.learners.table import RasterConfig
 from robotctl.learners.wirefit import WireFitConfig
 from robotctl.tasks import TASKS
@@ -148,6 +149,7 @@ class RunConfig:
     wall: WallConfig = field(default_factory=WallConfig)
     wirefit: WireFitConfig = field(default_factory=WireFitConfig)
     raster: RasterConfig = field(default_factory=RasterConfig)
+    rbf: RBFConfig = field(default_factory=RBFConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
 

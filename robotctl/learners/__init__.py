@@ -13,6 +13,7 @@ from pathlib import Path
 from robotctl.checkpoint import load_npz
 from robotctl.errors import CheckpointError, ConfigError
 from robotctl.learners.base import Experience, Learner, Policy, WirePolicy
+from robotctl.learners.rbf import RBFConfig, RBFLearner
 from robotctl.learners.table import RasterConfig, RasterLearner
 from robotctl.learners.uniform import UniformLearner
 from robotctl.learners.wirefit import WireFitConfig, WireFitLearner
@@ -22,6 +23,7 @@ __all__ = [
     "Experience",
     "Learner",
     "Policy",
+    "RBFConfig",
     "RasterConfig",
     "WireFitConfig",
     "WirePolicy",
@@ -29,22 +31,23 @@ __all__ = [
     "make_learner",
 ]
 
-LEARNERS = ("wirefit", "raster", "random")
+LEARNERS = ("wirefit", "raster", "rbf", "random")
 
-_CONFIGS = {"wirefit": WireFitConfig, "raster": RasterConfig, "random": type(None)}
+_CONFIGS = {"wirefit": WireFitConfig, "raster": RasterConfig, "rbf": RBFConfig,
+            "random": type(None)}
 
 
 def make_learner(
     name: str,
     state_dim: int,
     action_dim: int,
-    config: WireFitConfig | RasterConfig | None = None,
+    config: WireFitConfig | RasterConfig | RBFConfig | None = None,
     seed: int = 0,
 ) -> Learner:
     """A fresh learner of kind ``name`` (one of :data:`LEARNERS`).
 
     Args:
-        name: "wirefit", "raster" or "random".
+        name: "wirefit", "raster", "rbf" (growing RBF, scalar actions) or "random".
         state_dim: length of a state vector.
         action_dim: length of an action vector (components in [-1, 1]).
         config: the learner's config dataclass, or ``None`` for its tuned defaults ("random"
@@ -65,6 +68,8 @@ def make_learner(
         return WireFitLearner(state_dim, action_dim, config, seed)
     if name == "raster":
         return RasterLearner(state_dim, action_dim, config, seed)
+    if name == "rbf":
+        return RBFLearner(state_dim, action_dim, config, seed)
     return UniformLearner(state_dim, action_dim, seed)
 
 
@@ -75,7 +80,8 @@ def load_checkpoint(path: Path) -> Learner:
         CheckpointError: missing, corrupt or unknown-kind file (the message names ``path``).
     """
     kind, arrays, meta = load_npz(path)
-    classes = {"wirefit": WireFitLearner, "raster": RasterLearner, "random": UniformLearner}
+    classes = {"wirefit": WireFitLearner, "raster": RasterLearner, "rbf": RBFLearner,
+               "random": UniformLearner}
     if kind not in classes:
         raise CheckpointError(f"{path}: checkpoint holds a {kind!r}, not a learner")
     return classes[kind].restore(arrays, meta, str(path))

@@ -1,0 +1,115 @@
+"""The growing RBF Q-learner: update, creation, selection with q = 1 and Q-max on hand-computed
+cases; checkpoints; a smoke run on the obstacle task."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from robotctl.build import build
+from robotctl.config import RunConfig, RunSpec
+from robotctl.errors import ConfigError
+from robotctl.learners import Experience, RBFConfig, load_checkpoint, make_learner
+from robotctl.learners.rbf import RBFLearner
+from robotctl.tasks import ObstacleConfig
+
+
+def one_unit(w_s=(0.0, 0.0), w_q=0.2, w_a=0.5) -> RBFLearner:
+    learner = RBFLearner(2, 1)
+    learner.w_s, learner.w_q, learner.w_a = np.array([w_s]), np.array([w_q]), np.array([w_a])
+    return learner
+
+
+def learn(learner, s, a, r, s2=(0.0, 0.0), done=False):
+    learner.learn(Experience(np.array(s), np.array([a]), r, np.array(s2), done))
+
+
+def test_an_empty_network_adds_a_unit_with_the_reward_as_q():
+    learner = RBFLearner(2, 1)
+    assert learner.snapshot().greedy(np.zeros(2)) == pytest.approx([0.0])
+    assert learner.snapshot().q_max(np.zeros(2)) == 0.0
+    learn(learner, (0.2, 0.4), 0.6, 1.0)
+    assert learner.units == 1
+    assert learner.w_s[0] == pytest.approx([0.2, 0.4])
+    assert learner.w_q[0] == 1.0 and learner.w_a[0] == pytest.approx(0.8)  # (0.6 + 1) / 2
+
+
+# one unit {w_s 0, w_q 0.2, w_a 0.5}; s = (0.1, 0), env action 0.2 = 0.6 in [0, 1]:
+# y = exp(-(0.01 + 0.01) / 0.16) = 0.88 > 0.1; Qmax(s' = 0) = 0.2 (the only unit)
+@pytest.mark.parametrize("r, done, w_q, w_a", [
+    (1.0, False, 0.2 + 0.5 * (1 + 0.5 * 0.2 - 0.2), 0.5 + 0.2 * (0.6 - 0.5)),
+    (-1.0, False, 0.2 + 0.5 * (-1 + 0.5 * 0.2 - 0.2), 0.5 + 0.2 * ((1 - 0.6) - 0.5)),
+    (0.0, False, 0.2 + 0.5 * (0 + 0.5 * 0.2 - 0.2), 0.5),
+    (1.0, True, 0.2 + 0.5 * (1 - 0.2), 0.5 + 0.2 * (0.6 - 0.5)),
+])
+def test_update_of_the_matching_unit(r, done, w_q, w_a):
+    learner = one_unit()
+    learn(learner, (0.1, 0.0), 0.2, r, done=done)
+    assert learner.units == 1
+    assert learner.w_q[0] == pytest.approx(w_q)
+    assert learner.w_a[0] == pytest.approx(w_a)
+    assert learner.w_s[0] == pytest.approx([0.01 * 0.1, 0.0])
+
+
+def test_a_situation_no_unit_accepts_gets_a_new_unit():
+    learner = one_unit()
+    # y = exp(-(0.36 + 0.01) / 0.16) = 0.099 < accept 0.1
+    learn(learner, (0.6, 0.0), 0.2, -1.0)
+    assert learner.units == 2
+    assert learner.w_s[1] == pytest.approx([0.6, 0.0])
+    assert (learner.w_q[1], learner.w_a[1]) == pytest.approx((-1.0, 0.6))
+    assert learner.w_q[0] == 0.2, "the old unit is left alone"
+    learner = one_unit()
+    learn(learner, (0.59, 0.0), 0.2, -1.0)  # y = exp(-(0.3481 + 0.01) / 0.16) = 0.107
+    assert learner.units == 1
+
+
+def test_max_units_caps_the_growth():
+    learner = RBFLearner(2, 1, RBFConfig(max_units=1))
+    learn(learner, (0.0, 0.0), 0.0, 1.0)
+    learn(learner, (5.0, 5.0), 0.0, 1.0)
+    assert learner.units == 1
+
+
+def test_selection_asks_for_q_one():
+    # A sits on the state with Q 0: 0 + (1/2)^2 = 0.25; B is 0.2 away (squared) with Q 1: 0.2
+    learner = RBFLearner(2, 1)
+    learner.w_s = np.array([[0.0, 0.0], [math.sqrt(0.2), 0.0]])
+    learner.w_q, learner.w_a = np.array([0.0, 1.0]), np.array([0.1, 0.9])
+    p = learner.snapshot()
+    assert p.greedy(np.zeros(2)) == pytest.approx([0.8])
+    assert p.q_max(np.zeros(2)) == 1.0
+    # Q of an action comes from the unit matching (state, action)
+    assert p.q_values(np.zeros(2), np.array([[-0.8], [0.8]])) == pytest.approx([0.0, 1.0])
+    assert p.values(np.zeros((2, 2)), np.array([[-0.8], [0.8]])) == pytest.approx([0.0, 1.0])
+
+
+def test_snapshots_are_frozen_and_checkpoints_round_trip(tmp_path):
+    learner = one_unit()
+    p = learner.snapshot()
+    learn(learner, (0.1, 0.0), 0.2, 1.0)
+    assert p.w_q[0] == 0.2
+    learner.save(tmp_path / "c.npz")
+    back = load_checkpoint(tmp_path / "c.npz")
+    assert back.kind == "rbf" and np.array_equal(back.w_q, learner.w_q)
+    assert np.array_equal(back.w_s, learner.w_s) and np.array_equal(back.w_a, learner.w_a)
+
+
+def test_only_scalar_actions_and_sane_constants():
+    with pytest.raises(ConfigError, match="scalar action"):
+        make_learner("rbf", state_dim=2, action_dim=2)
+    for field, value in (("sigma", 0.0), ("accept", 1.0), ("eta_q", 0.0), ("gamma", 1.5)):
+        with pytest.raises(ConfigError, match=f"^{field}: expected"):
+            RBFConfig(**{field: value})
+
+
+def test_rbf_learns_the_obstacle_task_through_build():
+    config = RunConfig(run=RunSpec(task="obstacle", learner="rbf", episodes=2, eval_episodes=1),
+                       obstacle=ObstacleConfig(steps_per_episode=20))
+    with build(config) as r:
+        summary = r.execute()
+        assert r.learner.units >= 1
+    assert [e["steps"] for e in summary["episodes"]] == [20, 20]
+    assert summary["experiences_learned"] == 40
