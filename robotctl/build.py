@@ -39,8 +39,10 @@ from robotctl.explore import ExploreConfig, make_explorer
 from robotctl.learners import Learner, load_checkpoint, make_learner
 from robotctl.learning import LearnerThread
 from robotctl.loop import Controller, EpisodeResult, StepRecord
+from robotctl.reward.dynamic import DynamicUPA
 from robotctl.store import RunDirectory, RunStore
 from robotctl.tasks import CentreTask, ObstacleTask, Task, WallTask
+from robotctl.tasks.steering import SteeringTask
 from robotctl.vision import ColourClassifier
 
 log = logging.getLogger(__name__)
@@ -49,6 +51,7 @@ CHECKPOINT = "checkpoint.npz"
 PREVIOUS_CHECKPOINT = "checkpoint.prev.npz"
 SUMMARY = "summary.json"
 TIMING = "timing.json"
+DYNAMIC_UPA = "dynamic_upa.json"
 
 
 def versions() -> dict[str, str]:
@@ -113,6 +116,7 @@ class Run:
     results: list[EpisodeResult] = field(default_factory=list)
     evaluation: list[EpisodeResult] = field(default_factory=list)
     evaluated: dict | None = None  # a finished evaluation a resume found in summary.json
+    dynamic: DynamicUPA | None = None  # Dynamic-UPA tuning the task's RF while it learns
     previous: dict[str, float] = field(default_factory=dict)
     _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
     _wall0: float = field(default_factory=time.monotonic)
@@ -193,6 +197,8 @@ class Run:
             if self.out is not None:
                 write_json(self.out / SUMMARY, self.summary())
                 steps, cpu = self.controller.steps - steps0, time.process_time() - cpu0
+                if self.dynamic is not None:
+                    write_json(self.out / DYNAMIC_UPA, self.dynamic.to_json())
                 write_json(self.out / TIMING, {
                     "wall_s": time.monotonic() - self._wall0, "cpu_s": cpu, "steps": steps,
                     "cpu_ms_per_step": 1000 * cpu / max(1, steps),
@@ -353,11 +359,21 @@ def build(
         explore = ExploreConfig(mode="none") if spec.learner == "random" else config.explore
         thread = LearnerThread(learner, lockstep=spec.clock == "lockstep")
         hooks = [_recorder(store, env)] if store is not None else []
+        dynamic = None
+        if config.upa.dynamic:
+            if not isinstance(task, SteeringTask):
+                raise ConfigError(f"{source}: upa.dynamic: the {spec.task} task has no RF "
+                                  "expression to tune")
+            if resume:
+                raise ConfigError(f"{source}: upa.dynamic: a run with Dynamic-UPA cannot be "
+                                  "resumed (its tuner state is not checkpointed)")
+            dynamic = DynamicUPA(task.rf, config.upa)
+            hooks.append(dynamic)
         controller = Controller(env=env, learner=thread,
                                 explorer=make_explorer(explore, learner=spec.learner),
                                 seed=spec.seed, hooks=hooks)
         return Run(config, env, learner, thread, controller, directory, store, results=results,
-                   previous=previous, evaluated=evaluated,
+                   previous=previous, evaluated=evaluated, dynamic=dynamic,
                    _stack=stack.pop_all())
 
 

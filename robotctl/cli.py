@@ -19,7 +19,7 @@ from robotctl.errors import RobotctlError
 
 COMMANDS = (
     "sim", "run", "ctl", "view", "profile", "calibrate", "plot", "drive", "sensors", "record",
-    "evaluate", "tune", "tune-rf",
+    "evaluate", "tune", "tune-rf", "experiment",
 )
 
 log = logging.getLogger("robotctl")

@@ -35,6 +35,7 @@ from robotctl.learners import LEARNERS
 from robotctl.learners.rbf import RBFConfig
 from robotctl.learners.table import RasterConfig
 from robotctl.learners.wirefit import WireFitConfig
+from robotctl.reward.tuning import UPAConfig
 from robotctl.tasks import TASKS
 from robotctl.tasks.centre import CentreConfig
 from robotctl.tasks.obstacle import ObstacleConfig
@@ -151,6 +152,7 @@ class RunConfig:
     raster: RasterConfig = field(default_factory=RasterConfig)
     rbf: RBFConfig = field(default_factory=RBFConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
+    upa: UPAConfig = field(default_factory=UPAConfig)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
 
     def to_json(self) -> dict:

@@ -118,3 +118,33 @@ def error_curves(results: Mapping[str, dict], path: Path, *, title: str = "") ->
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def upa_trajectories(trajectories: Mapping[str, dict], path: Path, *, title: str = "") -> None:
+    """Observers (top) and theta (bottom) per iteration, one colour per run; ``trajectories``
+    maps a label to a ``dynamic_upa.json`` (or tune-rf) result with ``trajectory`` rows
+    ``{"iteration", "theta_plus", "theta_minus", "observed_plus", "observed_minus"}``."""
+    plt = _pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    for k, (label, result) in enumerate(trajectories.items()):
+        rows = result["trajectory"]
+        it = [r["iteration"] for r in rows]
+        colour = f"C{k % 10}"
+        top.plot(it, [r["observed_plus"] for r in rows], color=colour, label=f"{label}: n+")
+        top.plot(it, [r["observed_minus"] for r in rows], color=colour, ls="--",
+                 label=f"{label}: n-")
+        bottom.plot(it, [r["theta_plus"] for r in rows], color=colour, label=f"{label}: theta+")
+        bottom.plot(it, [r["theta_minus"] for r in rows], color=colour, ls="--",
+                    label=f"{label}: theta-")
+        top.axhline(result["p_plus"], color=colour, lw=0.5)
+        top.axhline(result["p_minus"], color=colour, lw=0.5, ls="--")
+    top.set_ylabel("observed proportion (window)")
+    bottom.set_ylabel("RF parameter")
+    bottom.set_xlabel("iteration")
+    top.legend(fontsize=7, ncol=2)
+    bottom.legend(fontsize=7, ncol=2)
+    if title:
+        top.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

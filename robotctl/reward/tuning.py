@@ -66,6 +66,8 @@ class UPAConfig:
         eps: tolerance on ``|n - p|`` for the stop rule, > 0.
         patience: ``k``, consecutive iterations within ``eps`` before UPA stops, >= 1.
         max_iterations: UPA gives up (not converged) after this many, >= 1.
+        dynamic: run Dynamic-UPA during learning (``robotctl sim``, TOML table ``[upa]``),
+            towards ``p_plus`` and ``p_minus`` as the proportions wanted at the end.
     """
 
     p_plus: float = 0.3
@@ -77,6 +79,7 @@ class UPAConfig:
     eps: float = 0.05
     patience: int = 50
     max_iterations: int = 2000
+    dynamic: bool = False
 
     def __post_init__(self) -> None:
         require("p_plus", self.p_plus, 0 <= self.p_plus <= 1, "a proportion in [0, 1]")

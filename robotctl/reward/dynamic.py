@@ -1,0 +1,44 @@
+"""Dynamic-UPA: UPA during learning (seed 000, sec. 3.5), as a step hook of the controller.
+
+Every training step's reward goes to a :class:`~robotctl.reward.tuning.UPA` that never stops;
+the new theta+ and theta- are written into the task's RF before the next step, so the positive
+set widens while rewards are rarer than ``p_plus`` and narrows once they are more frequent:
+exploration is modulated by learning success. Greedy evaluation steps are left out. The
+trajectory (theta and observers per training step) is kept for the run directory's
+``dynamic_upa.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from robotctl.loop import StepRecord
+from robotctl.reward.exploration import tuned_parameters
+from robotctl.reward.expression import RewardFunction
+from robotctl.reward.tuning import UPA, UPAConfig
+
+
+class DynamicUPA:
+    """Step hook tuning ``rf`` during learning towards ``config``'s targets."""
+
+    def __init__(self, rf: RewardFunction, config: UPAConfig) -> None:
+        self.rf, self.config = rf, config
+        self.plus, self.minus = tuned_parameters(rf)
+        self.upa = UPA(config, theta_plus=rf.parameters[self.plus],
+                       theta_minus=rf.parameters[self.minus],
+                       direction_plus=rf.direction(self.plus),
+                       direction_minus=rf.direction(self.minus), stop=False)
+
+    def __call__(self, record: StepRecord) -> None:
+        if record.evaluation:
+            return
+        self.upa.update(record.experience.reward)
+        self.rf.set(**{self.plus: self.upa.theta_plus, self.minus: self.upa.theta_minus})
+
+    def to_json(self) -> dict:
+        """``dynamic_upa.json``: the targets, the parameters now and the whole trajectory."""
+        return {"p_plus": self.config.p_plus, "p_minus": self.config.p_minus,
+                "parameter_plus": self.plus, "parameter_minus": self.minus,
+                "theta_plus": self.upa.theta_plus, "theta_minus": self.upa.theta_minus,
+                "iterations": self.upa.iterations,
+                "trajectory": [dataclasses.asdict(s) for s in self.upa.trajectory]}

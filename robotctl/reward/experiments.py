@@ -1,0 +1,140 @@
+"""Seed 000's Khepera comparisons, as runs of ``build(config)`` (see ``robotctl experiment``).
+
+* **Obstacle avoidance**: the growing RBF learner with Dynamic-UPA, once with the integral RF
+  (targets 0.5 / 0.1) and once with the maximum one (0.6 / 0.1), trained and then tested greedily
+  in the constrained arena (8 mm pins): collisions over ``test_moves`` greedy moves.
+* **Wall following**: the RBF learner with the RF's fixed parameters ("plain") against the same
+  with Dynamic-UPA (0.4 / 0.2), on the wall course; a run is *acceptable* when its greedy test
+  follows the right wall: no bump, the right sensor never loses the wall (``s6`` above
+  :data:`S6_ZERO`) and ``mean |d s6|`` at most :data:`DS6_FACTOR` times the final theta+.
+
+Every run's training indicators are the seed's: collisions per iteration, the average
+estimator, the sum of reinforcements. Exploration: epsilon falling linearly from 0.5 to 0 over
+the training episodes, random actions uniform.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from robotctl.build import build
+from robotctl.config import RunConfig, RunSpec
+from robotctl.explore import ExploreConfig
+from robotctl.loop import StepRecord
+from robotctl.reward.tuning import UPAConfig
+from robotctl.tasks.obstacle import INTEGRAL_RF, MAXIMUM_RF, ObstacleConfig
+from robotctl.tasks.wall import WallConfig
+
+S6_ZERO = 0.05
+"""Normalised right-sensor reading below which the wall is lost (nothing within ~45 mm)."""
+DS6_FACTOR = 1.5
+"""How far above theta+ the test's mean |d s6| may be and still count as "near" it."""
+STEPS_PER_EPISODE = 200
+
+
+def _explore(episodes: int) -> ExploreConfig:
+    return ExploreConfig(mode="epsilon", epsilon=0.5, epsilon_min=0.0,
+                         decay_episodes=max(1, episodes - 1), sigma=0.0)
+
+
+def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None]) -> dict:
+    """Train and test one configuration; the indicators of both phases."""
+    train = {"collisions": 0, "steps": 0, "estimator": 0.0, "reinforcement": 0.0}
+    test = {"collisions": 0, "steps": 0}
+    with build(config, out=out, force=out is not None) as r:
+        sim = r.env.driver.simulation
+        task = r.env.task
+        estimator = "rho" if "rho" in task.rf.estimators else next(iter(task.rf.estimators))
+        last = {"collisions": sim.collisions}
+
+        def hook(record: StepRecord) -> None:
+            phase = test if record.evaluation else train
+            phase["collisions"] += sim.collisions - last["collisions"]
+            last["collisions"] = sim.collisions
+            phase["steps"] += 1
+            if not record.evaluation:
+                train["estimator"] += record.info[estimator]
+                train["reinforcement"] += record.experience.reward
+            watch(record)
+
+        r.controller.hooks.append(hook)
+        r.execute()
+        dynamic = r.dynamic.to_json() if r.dynamic is not None else None
+        units = getattr(r.learner, "units", None)
+        parameters = dict(task.rf.parameters)
+    steps = max(1, train["steps"])
+    return {"test_collisions": test["collisions"], "test_moves": test["steps"],
+            "train_collisions_per_iteration": train["collisions"] / steps,
+            "average_estimator": train["estimator"] / steps, "estimator": estimator,
+            "sum_of_reinforcements": train["reinforcement"], "units": units,
+            "parameters": parameters, "dynamic_upa": dynamic}
+
+
+def _config(task: str, seed: int, episodes: int, test_moves: int, **tables) -> RunConfig:
+    spec = RunSpec(task=task, learner="rbf", episodes=episodes, seed=seed,
+                   eval_episodes=max(1, round(test_moves / STEPS_PER_EPISODE)))
+    return RunConfig(run=spec, explore=_explore(episodes), **tables)
+
+
+def obstacle_avoidance(*, runs: int, seed: int, episodes: int, test_moves: int = 1000,
+                       out: Path | None = None,
+                       progress: Callable[[str], None] = lambda line: None) -> dict:
+    """``{"integral": {...}, "maximum": {...}}``, each with ``test_collisions`` per run and
+    ``details``: every run's test and training indicators and Dynamic-UPA trajectory."""
+    results = {}
+    variants = {"integral": (INTEGRAL_RF, 0.5, 0.1), "maximum": (MAXIMUM_RF, 0.6, 0.1)}
+    for name, (rf, p_plus, p_minus) in variants.items():
+        rows = []
+        for k in range(runs):
+            config = _config("obstacle", seed + k, episodes, test_moves,
+                             obstacle=ObstacleConfig(steps_per_episode=STEPS_PER_EPISODE,
+                                                     reward=rf),
+                             upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=True))
+            config = dataclasses.replace(config, run=dataclasses.replace(
+                config.run, driver=f"sim://constrained?seed={seed + k}"))
+            row = _run(config, out / f"{name}-seed{seed + k}" if out else None, lambda r: None)
+            rows.append(row)
+            progress(f"obstacle {name} seed {seed + k}: {row['test_collisions']} collisions in "
+                     f"{row['test_moves']} greedy moves, {row['units']} units")
+        results[name] = {"p_plus": p_plus, "p_minus": p_minus, "runs": runs,
+                         "test_collisions": [r["test_collisions"] for r in rows],
+                         "details": rows}
+    return results
+
+
+def wall_following(*, runs: int, seed: int, episodes: int, test_moves: int = 400,
+                   out: Path | None = None,
+                   progress: Callable[[str], None] = lambda line: None) -> dict:
+    """``{"plain": {"runs", "acceptable"}, "dynamic_upa": {"runs", "acceptable"}}`` with every
+    run's test figures."""
+    results = {}
+    for name, dynamic in (("plain", False), ("dynamic_upa", True)):
+        rows = []
+        for k in range(runs):
+            config = _config("wall", seed + k, episodes, test_moves,
+                             wall=WallConfig(steps_per_episode=STEPS_PER_EPISODE),
+                             upa=UPAConfig(p_plus=0.4, p_minus=0.2, dynamic=dynamic))
+            s6: list[float] = []
+            ds6: list[float] = []
+
+            def watch(record: StepRecord, s6=s6, ds6=ds6) -> None:
+                if record.evaluation:
+                    s6.append(record.info["right"])
+                    ds6.append(record.info["dright"])
+
+            row = _run(config, out / f"{name}-seed{seed + k}" if out else None, watch)
+            theta_plus = row["parameters"]["theta_plus"]
+            row.update(test_min_s6=float(np.min(s6)), test_mean_abs_ds6=float(np.mean(ds6)))
+            row["acceptable"] = bool(row["test_collisions"] == 0 and row["test_min_s6"] > S6_ZERO
+                                     and row["test_mean_abs_ds6"] <= DS6_FACTOR * theta_plus)
+            rows.append(row)
+            progress(f"wall {name} seed {seed + k}: acceptable {row['acceptable']} (collisions "
+                     f"{row['test_collisions']}, min s6 {row['test_min_s6']:.3f}, mean |ds6| "
+                     f"{row['test_mean_abs_ds6']:.3f}, theta+ {theta_plus:.3f})")
+        results[name] = {"runs": runs, "acceptable": sum(r["acceptable"] for r in rows),
+                         "details": rows}
+    return results
