@@ -74,14 +74,15 @@ def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None
             "parameters": parameters, "dynamic_upa": dynamic}
 
 
-def _config(task: str, seed: int, episodes: int, test_moves: int, **tables) -> RunConfig:
+def _config(task: str, seed: int, episodes: int, test_moves: int, steps: int,
+            **tables) -> RunConfig:
     spec = RunSpec(task=task, learner="rbf", episodes=episodes, seed=seed,
-                   eval_episodes=max(1, round(test_moves / STEPS_PER_EPISODE)))
+                   eval_episodes=max(1, round(test_moves / steps)))
     return RunConfig(run=spec, explore=_explore(episodes), **tables)
 
 
 def obstacle_avoidance(*, runs: int, seed: int, episodes: int, test_moves: int = 1000,
-                       out: Path | None = None,
+                       steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
                        progress: Callable[[str], None] = lambda line: None) -> dict:
     """``{"integral": {...}, "maximum": {...}}``, each with ``test_collisions`` per run and
     ``details``: every run's test and training indicators and Dynamic-UPA trajectory."""
@@ -90,8 +91,8 @@ def obstacle_avoidance(*, runs: int, seed: int, episodes: int, test_moves: int =
     for name, (rf, p_plus, p_minus) in variants.items():
         rows = []
         for k in range(runs):
-            config = _config("obstacle", seed + k, episodes, test_moves,
-                             obstacle=ObstacleConfig(steps_per_episode=STEPS_PER_EPISODE,
+            config = _config("obstacle", seed + k, episodes, test_moves, steps_per_episode,
+                             obstacle=ObstacleConfig(steps_per_episode=steps_per_episode,
                                                      reward=rf),
                              upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=True))
             config = dataclasses.replace(config, run=dataclasses.replace(
@@ -107,7 +108,7 @@ def obstacle_avoidance(*, runs: int, seed: int, episodes: int, test_moves: int =
 
 
 def wall_following(*, runs: int, seed: int, episodes: int, test_moves: int = 400,
-                   out: Path | None = None,
+                   steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
                    progress: Callable[[str], None] = lambda line: None) -> dict:
     """``{"plain": {"runs", "acceptable"}, "dynamic_upa": {"runs", "acceptable"}}`` with every
     run's test figures."""
@@ -115,8 +116,8 @@ def wall_following(*, runs: int, seed: int, episodes: int, test_moves: int = 400
     for name, dynamic in (("plain", False), ("dynamic_upa", True)):
         rows = []
         for k in range(runs):
-            config = _config("wall", seed + k, episodes, test_moves,
-                             wall=WallConfig(steps_per_episode=STEPS_PER_EPISODE),
+            config = _config("wall", seed + k, episodes, test_moves, steps_per_episode,
+                             wall=WallConfig(steps_per_episode=steps_per_episode),
                              upa=UPAConfig(p_plus=0.4, p_minus=0.2, dynamic=dynamic))
             s6: list[float] = []
             ds6: list[float] = []
