@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from drivers import DriverError, Sensors, open_driver
-from robotctl.build import build
+from robotctl.build import build, stored_config
 from robotctl.config import RunConfig, RunSpec
 from robotctl.errors import ConfigError
 from robotctl.store import RunStore
@@ -150,6 +150,7 @@ def test_obstacle_runs_through_build_without_a_camera_and_stores_its_rf(tmp_path
         stored = store.run_info()["config"]["obstacle"]["reward"]
     assert stored["positive"] == "drho < theta_plus"
     assert stored["parameters"] == {"theta_plus": 0.2, "theta_minus": 1.8}
+    assert stored_config(tmp_path / "run") == config, "the RF reads back for --resume"
 
 
 def test_a_placement_replays_exactly_whatever_the_sleeps_before_it():

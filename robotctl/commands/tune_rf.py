@@ -1,11 +1,12 @@
 """``robotctl tune-rf``: tune a task's RF parameters so that random exploration meets rewards and
 penalties in the proportions ``--p-plus`` and ``--p-minus`` (seed 000, sec. 3.4).
 
-``--method upa`` drives random actions (the simulator by default, ``--driver URL`` a robot) and
-runs UPA (:mod:`robotctl.reward.tuning`) until it stops; ``--method analytic`` solves the linear
-case (:func:`robotctl.reward.exploration.analytic_parameters`). Either way the parameters are
-then measured over ``--measure`` further random steps with the parameters fixed. ``--json FILE``
-is also a parameter file for ``robotctl sim --rf-params FILE``.
+``--method upa`` drives random actions (the simulator by default, ``--driver URL`` a robot),
+from a new start every ``--episode-steps``, and runs UPA (:mod:`robotctl.reward.tuning`) until
+it stops; ``--method analytic`` solves the linear case
+(:func:`robotctl.reward.exploration.analytic_parameters`). Either way the parameters are then
+measured over ``--measure`` further random steps with the parameters fixed. ``--json FILE`` is
+also a parameter file for ``robotctl sim --rf-params FILE``.
 """
 
 from __future__ import annotations
@@ -52,6 +53,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"UPA's observer window, steps (default {_UPA.window})")
     p.add_argument("--check-window", type=int, default=_UPA.check_window,
                    help=f"steps the stop rule counts over (default {_UPA.check_window})")
+    p.add_argument("--episode-steps", type=int, default=25,
+                   help="random steps from each start before the next (default 25: the "
+                   "exploration sees the whole arena, not one corner of it)")
     p.add_argument("--measure", type=int, default=1000,
                    help="random steps to measure the tuned parameters over (default 1000; 0 "
                    "skips it)")
@@ -69,6 +73,12 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as e:
         raise ConfigError(f"--{str(e).replace('_', '-')}") from None
     config = load_config(args.config)
+    try:
+        table = dataclasses.replace(getattr(config, args.task),
+                                    steps_per_episode=args.episode_steps)
+    except ConfigError as e:
+        raise ConfigError(f"--episode-steps: {str(e).split(': ', 1)[1]}") from None
+    config = dataclasses.replace(config, **{args.task: table})
     spec = dataclasses.replace(config.run, task=args.task, learner="random", seed=args.seed,
                                driver=args.driver or config.run.driver, eval_episodes=0)
     config = dataclasses.replace(config, run=spec)

@@ -15,7 +15,7 @@ penalised (-1), the rest ``p0 = 1 - p_plus - p_minus`` null.
   by its step against the observer's error, in the direction its list's proportion grows with it
   (:meth:`~robotctl.reward.expression.RewardFunction.direction`); it stops once the proportions
   are within ``eps`` of their targets for ``patience`` consecutive iterations. The stop rule
-  counts over the last ``check_window`` steps (200), not over the observers' 25: with independent
+  counts over the last ``check_window`` steps (500), not over the observers' 25: with independent
   situations a 25-step proportion has a standard deviation of 0.09 around p = 0.3, so the seed's
   rule (within 0.05 for 50 consecutive iterations) would almost never be met.
 * **Dynamic-UPA**: the same updates during learning (``stop=False``), targets the proportions
@@ -75,7 +75,7 @@ class UPAConfig:
     step: float = 0.02
     shrink: float = 0.9
     window: int = 25
-    check_window: int = 200
+    check_window: int = 500
     eps: float = 0.05
     patience: int = 50
     max_iterations: int = 2000
