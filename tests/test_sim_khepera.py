@@ -116,6 +116,7 @@ def test_wall_task_rf_watches_the_right_sensor():
     assert t.observe({}, reading([0] * 5 + [520, 0, 0])).reward == 1.0   # |d s6| 0.02 < 0.05
     assert t.observe({}, reading([0] * 5 + [900, 0, 0])).reward == 0.0
     assert t.observe({}, reading([0] * 8)).reward == -1.0                 # s6 0 < 0.1
+    assert t.observe({}, reading([0] * 8)).reward == -1.0, "no change, but no wall: penalty wins"
 
 
 class Recorder:

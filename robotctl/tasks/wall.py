@@ -6,6 +6,10 @@ A :class:`~robotctl.tasks.steering.SteeringTask` whose RF watches the right sens
 
     +1 if |s6(t) - s6(t-1)| < theta_plus;  -1 if s6 < theta_minus;  0 otherwise
 
+with the *penalty* taking priority when both hold (the seed does not say which wins here): with
+reward priority, a robot far from every wall, whose right sensor reads a steady nothing, would
+be rewarded for it.
+
 Episodes start on one of the arena's start marks (the simulated course's are 15 mm from a wall,
 facing along it with the wall on the right), chosen at random.
 """
@@ -22,7 +26,7 @@ from robotctl.tasks.base import Start
 from robotctl.tasks.steering import SteeringTask, check_motion
 
 WALL_RF = RewardConfig(
-    positive="dright < theta_plus", negative="right < theta_minus",
+    positive="dright < theta_plus", negative="right < theta_minus", priority="negative",
     estimators={"right": EstimatorSpec("ir", index=(5,)),
                 "dright": EstimatorSpec("ir", index=(5,), difference=True, absolute=True)},
     parameters={"theta_plus": 0.05, "theta_minus": 0.1},
