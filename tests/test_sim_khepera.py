@@ -12,6 +12,7 @@ from drivers import DriverError, Sensors, open_driver
 from robotctl.build import build, stored_config
 from robotctl.config import RunConfig, RunSpec
 from robotctl.errors import ConfigError
+from robotctl.reward.expression import EstimatorSpec, RewardConfig
 from robotctl.store import RunStore
 from robotctl.tasks import ObstacleConfig, ObstacleTask, WallConfig, WallTask
 from sim_backend.scenarios import SCENARIOS
@@ -107,6 +108,17 @@ def test_obstacle_task_normalises_ir_and_rewards_by_its_rf():
     assert receding.reward == 1.0  # rho still > 1.8 but d(rho) < 0.2: the reward has priority
     with pytest.raises(DriverError, match="needs 8 IR proximity readings, the robot gave 7"):
         t.observe({}, reading([0] * 7))
+
+
+@pytest.mark.parametrize("spec, match", [
+    (EstimatorSpec("light"), "obstacle.reward.estimators.g.sensor: expected 'ir'"),
+    (EstimatorSpec("ir", index=(8,)), "obstacle.reward.estimators.g.index: expected indices 0..7"),
+    (EstimatorSpec("ir", weights=(1, 2)), "obstacle.reward.estimators.g.weights: expected 8"),
+])
+def test_an_rf_the_ir_ring_cannot_feed_is_refused_before_the_robot_moves(spec, match):
+    rf = RewardConfig(negative="g > 1", estimators={"g": spec})
+    with pytest.raises(ConfigError, match=match):
+        ObstacleTask(ObstacleConfig(reward=rf))
 
 
 def test_wall_task_rf_watches_the_right_sensor():

@@ -17,7 +17,7 @@ import numpy as np
 
 from drivers.base import Sensors
 from robotctl.checks import finite, require
-from robotctl.errors import DriverError
+from robotctl.errors import ConfigError, DriverError
 from robotctl.motion import Motion
 from robotctl.reward.expression import RewardConfig, RewardFunction, compile_reward
 from robotctl.tasks.base import Detections, Observation, Senses, Task
@@ -57,6 +57,17 @@ class SteeringTask(Task):
         self.config = config
         self.senses = Senses(sensors=("proximity",))
         self.steps_per_episode = config.steps_per_episode
+        for name, spec in config.reward.estimators.items():
+            where = f"{self.name}.reward.estimators.{name}"
+            if spec.sensor != "ir":
+                raise ConfigError(f"{where}.sensor: expected 'ir' (the task's only sensor), got "
+                                  f"{spec.sensor!r}")
+            if any(i >= IR_SENSORS for i in spec.index):
+                raise ConfigError(f"{where}.index: expected indices 0..{IR_SENSORS - 1}, got "
+                                  f"{list(spec.index)}")
+            if spec.weights and len(spec.weights) != (len(spec.index) or IR_SENSORS):
+                raise ConfigError(f"{where}.weights: expected {len(spec.index) or IR_SENSORS} "
+                                  f"weights, got {len(spec.weights)}")
         self.rf: RewardFunction = compile_reward(config.reward)
         self._previous: dict[str, np.ndarray] | None = None
 
