@@ -263,12 +263,13 @@ def test_missing_and_inconsistent_checkpoints(tmp_path):
 
 
 def test_registry_makes_every_learner_and_checks_configs():
-    assert LEARNERS == ("wirefit", "raster", "random")
+    assert LEARNERS == ("wirefit", "raster", "rbf", "random")
     for name in LEARNERS:
-        policy = make_learner(name, 2, 2, seed=0).snapshot()
+        dim = 1 if name == "rbf" else 2  # the growing RBF network learns a scalar action
+        policy = make_learner(name, 2, dim, seed=0).snapshot()
         action = policy.greedy(np.array([0.5, 0.5]))
-        assert action.shape == (2,) and np.all(np.abs(action) <= 1)
-        assert policy.q_values(np.array([0.5, 0.5]), np.zeros((3, 2))).shape == (3,)
+        assert action.shape == (dim,) and np.all(np.abs(action) <= 1)
+        assert policy.q_values(np.array([0.5, 0.5]), np.zeros((3, dim))).shape == (3,)
     with pytest.raises(ConfigError, match="unknown 'td3'"):
         make_learner("td3", 2, 2)
     with pytest.raises(ConfigError, match="RasterConfig"):
