@@ -1,8 +1,10 @@
 """Simulated IR proximity sensors (the Khepera II's eight).
 
 Each sensor sits on the body's edge at ``angle`` (rad, CCW from the robot's forward direction) and
-looks outward along it. It sees the nearest wall or obstacle along ``rays`` rays spread over its
-cone; the distance ``d`` from the body's edge gives the reading, in the robot's 10-bit units::
+looks outward along it. It sees the nearest wall or obstacle within its cone: along ``rays`` rays
+spread over the cone, or a shape's nearest point when that lies inside the cone (so thin pins do
+not hide between rays); the distance ``d`` from the body's edge gives the reading, in the robot's
+10-bit units::
 
     v(d) = baseline + (1023 - baseline) * clip((range - d) / (range - saturation), 0, 1) ** 2
 
@@ -42,8 +44,8 @@ class IRSpec:
     angles_deg: tuple[float, ...] = KHEPERA_ANGLES_DEG
     range_m: float = 0.05
     saturation_m: float = 0.005
-    cone_deg: float = 30.0
-    rays: int = 3
+    cone_deg: float = 60.0
+    rays: int = 5
     baseline: float = 20.0
     noise_std: float = 8.0
 
@@ -58,6 +60,7 @@ class IRRing:
         self._rays = (angles[:, None] + spread[None, :]).ravel()  # (sensors * rays,)
         self._sensor_of_ray = np.repeat(np.arange(len(angles)), spec.rays)
         self._mount = np.repeat(angles, spec.rays)
+        self._angles = angles
         self.rng = np.random.default_rng(seed)
 
     def reseed(self, seed: int) -> None:
@@ -76,6 +79,16 @@ class IRRing:
             if hit is not None:
                 i = self._sensor_of_ray[k]
                 nearest[i] = min(nearest[i], hit.alpha * reach)
+        # thin things (8 mm pins) fall between rays: also take each shape's nearest point when
+        # it lies inside the cone
+        half = math.radians(self.spec.cone_deg) / 2
+        for i, mount in enumerate(self._angles):
+            sx, sy = x + r * math.cos(heading + mount), y + r * math.sin(heading + mount)
+            for q in self.world.space.point_query((sx, sy), reach, ROBOT_FILTER):
+                px, py = q.point
+                bearing = math.atan2(py - sy, px - sx) - (heading + mount)
+                if abs(math.remainder(bearing, math.tau)) <= half:
+                    nearest[i] = min(nearest[i], max(0.0, q.distance))
         return nearest
 
     def read(self) -> tuple[float, ...]:
