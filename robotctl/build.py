@@ -39,8 +39,10 @@ from robotctl.explore import ExploreConfig, make_explorer
 from robotctl.learners import Learner, load_checkpoint, make_learner
 from robotctl.learning import LearnerThread
 from robotctl.loop import Controller, EpisodeResult, StepRecord
+from robotctl.reward.dynamic import DynamicUPA
 from robotctl.store import RunDirectory, RunStore
-from robotctl.tasks import CentreTask, CorridorTask, Task
+from robotctl.tasks import CentreTask, CorridorTask, ObstacleTask, Task, WallTask
+from robotctl.tasks.steering import SteeringTask
 from robotctl.vision import ColourClassifier
 
 log = logging.getLogger(__name__)
@@ -49,6 +51,7 @@ CHECKPOINT = "checkpoint.npz"
 PREVIOUS_CHECKPOINT = "checkpoint.prev.npz"
 SUMMARY = "summary.json"
 TIMING = "timing.json"
+DYNAMIC_UPA = "dynamic_upa.json"
 
 
 def versions() -> dict[str, str]:
@@ -67,17 +70,26 @@ def stored_config(directory: Path) -> RunConfig:
     return from_mapping(RunConfig, data, str(Path(directory) / "run.db"))
 
 
+TASK_CLASSES: dict[str, type[Task]] = {
+    "centre": CentreTask, "corridor": CorridorTask, "obstacle": ObstacleTask, "wall": WallTask,
+}
+
+
 def make_task(config: RunConfig, image_size: tuple[int, int]) -> Task:
-    """The task ``config.run.task`` names."""
+    """The task ``config.run.task`` names (``image_size``: the camera's, for camera tasks)."""
     if config.run.task == "centre":
         return CentreTask(config.centre, image_size, config.loop.action_time_s)
     if config.run.task == "corridor":
         return CorridorTask(config.corridor)
+    if config.run.task == "obstacle":
+        return ObstacleTask(config.obstacle)
+    if config.run.task == "wall":
+        return WallTask(config.wall)
     raise ConfigError(f"run.task: unknown task {config.run.task!r}")
 
 
 def _learner_config(config: RunConfig):
-    return {"wirefit": config.wirefit, "raster": config.raster,
+    return {"wirefit": config.wirefit, "raster": config.raster, "rbf": config.rbf,
             "tabular": config.tabular}.get(config.run.learner)
 
 
@@ -93,20 +105,23 @@ def build_env(
     spec = config.run
     with contextlib.ExitStack() as stack:
         simulated = spec.driver_url.startswith("sim:")
-        if spec.camera == "sim" and not simulated:
+        task = make_task(config, spec.image_size)  # checked before the link is opened
+        # only a task that senses colours gets a camera and a classifier (and needs them named)
+        needs_camera = task.uses_camera and bool(task.senses.colours)
+        if needs_camera and spec.camera == "sim" and not simulated:
             raise ConfigError(f"{source}: run.camera: 'sim' needs a sim:// driver, got "
                               f"{spec.driver_url!r}; name a camera (opencv:0, picamera2, "
                               "replay:DIR)")
-        if not spec.classifier and spec.camera != "sim":
+        if needs_camera and not spec.classifier and spec.camera != "sim":
             raise ConfigError(f"{source}: run.classifier: a real camera needs a colour "
                               "classifier file (make one with robotctl calibrate)")
-        classifier = ColourClassifier.load(Path(spec.classifier)) if spec.classifier else None
-        task = make_task(config, spec.image_size)  # checked before the link is opened
+        classifier = ColourClassifier.load(Path(spec.classifier)) if (
+            needs_camera and spec.classifier) else None
         sim_options = {"realtime": spec.clock == "realtime"} if simulated else {}
         driver = stack.enter_context(open_driver(spec.driver_url, **sim_options))
         sim = driver.simulation
         camera: Camera | None = None
-        if task.senses.colours:
+        if needs_camera:
             if sim is not None and spec.camera == "sim":
                 camera, image_size = sim.camera, sim.camera.size
             else:
@@ -163,6 +178,7 @@ class Run:
     results: list[EpisodeResult] = field(default_factory=list)
     evaluation: list[EpisodeResult] = field(default_factory=list)
     evaluated: dict | None = None  # a finished evaluation a resume found in summary.json
+    dynamic: DynamicUPA | None = None  # Dynamic-UPA tuning the task's RF while it learns
     previous: dict[str, float] = field(default_factory=dict)
     _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
     _wall0: float = field(default_factory=time.monotonic)
@@ -243,6 +259,8 @@ class Run:
             if self.out is not None:
                 write_json(self.out / SUMMARY, self.summary())
                 steps, cpu = self.controller.steps - steps0, time.process_time() - cpu0
+                if self.dynamic is not None:
+                    write_json(self.out / DYNAMIC_UPA, self.dynamic.to_json())
                 write_json(self.out / TIMING, {
                     "wall_s": time.monotonic() - self._wall0, "cpu_s": cpu, "steps": steps,
                     "cpu_ms_per_step": 1000 * cpu / max(1, steps),
@@ -366,12 +384,22 @@ def build(
         explore = ExploreConfig(mode="none") if spec.learner == "random" else config.explore
         thread = LearnerThread(learner, lockstep=spec.clock == "lockstep")
         hooks = [_recorder(store, env)] if store is not None else []
+        dynamic = None
+        if config.upa.dynamic:
+            if not isinstance(task, SteeringTask):
+                raise ConfigError(f"{source}: upa.dynamic: the {spec.task} task has no RF "
+                                  "expression to tune")
+            if resume:
+                raise ConfigError(f"{source}: upa.dynamic: a run with Dynamic-UPA cannot be "
+                                  "resumed (its tuner state is not checkpointed)")
+            dynamic = DynamicUPA(task.rf, config.upa)
+            hooks.append(dynamic)
         controller = Controller(env=env, learner=thread,
                                 explorer=make_explorer(explore, learner=spec.learner,
                                                        task=task),
                                 seed=spec.seed, hooks=hooks)
         return Run(config, env, learner, thread, controller, directory, store, results=results,
-                   previous=previous, evaluated=evaluated,
+                   previous=previous, evaluated=evaluated, dynamic=dynamic,
                    _stack=stack.pop_all())
 
 

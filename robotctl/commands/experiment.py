@@ -1,4 +1,10 @@
-"""``robotctl experiment corridor``: seeds 001/002's alpha study with a supervisor, simulated."""
+"""``robotctl experiment``: the seeds' experiments, simulated, one subcommand each.
+
+* ``corridor``: seeds 001/002's alpha study with a supervisor (:mod:`robotctl.experiment`);
+* ``wall-following``, ``obstacle-avoidance``: seed 000's Khepera comparisons
+  (:mod:`robotctl.reward.experiments`): a JSON table and a PNG of the Dynamic-UPA observers and
+  theta over time (the first run of each variant that has them).
+"""
 
 from __future__ import annotations
 
@@ -6,18 +12,27 @@ import argparse
 import json
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
+from robotctl.checkpoint import write_json
 from robotctl.commands import check_out
 from robotctl.config import load_config
 from robotctl.errors import ConfigError
 from robotctl.experiment import make_supervisor, study
+from robotctl.plots import upa_trajectories
+from robotctl.reward.experiments import obstacle_avoidance, wall_following
 
-HELP = ("seeds 001/002's corridor study: tabular Q with a supervisor for several learning "
-        "rates, and the supervisor-only baseline, in the simulated corridor")
+HELP = ("reproduce the seeds' experiments in the simulator: the supervised corridor study "
+        "(corridor), or seed 000's Khepera comparisons (wall-following, obstacle-avoidance)")
 EXAMPLE = ("robotctl experiment corridor --alphas 0.1,0.5,0.9 --trials 5 --episodes 15 "
            "--p-supervisor 0.5 --json corridor.json")
+WALL_EXAMPLE = "robotctl experiment wall-following --runs 10 --seed 0 --json wall.json"
+OBSTACLE_EXAMPLE = ("robotctl experiment obstacle-avoidance --runs 10 --seed 0 "
+                    "--json obstacle.json")
+EXPERIMENTS = {"wall-following": wall_following, "obstacle-avoidance": obstacle_avoidance}
+"""seed 000's Khepera experiments by subcommand name (``corridor`` is :func:`study`)."""
 
 
 def _numbers(text: str, option: str, lo: float, hi: float) -> list[float]:
@@ -32,25 +47,77 @@ def _numbers(text: str, option: str, lo: float, hi: float) -> list[float]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("study", choices=("corridor",), help="the experiment (corridor)")
-    p.add_argument("--alphas", default="0.1,0.5,0.9", help="learning rates, comma-separated")
-    p.add_argument("--trials", type=int, default=5, help="trials per condition (seeds 0..N-1)")
-    p.add_argument("--episodes", type=int, default=15, help="episodes per trial")
-    p.add_argument("--obstacles", action="store_true",
+    p.description = (
+        f"{textwrap.fill(HELP[0].upper() + HELP[1:] + '.', 88)}\n\n'corridor' runs tabular Q "
+        "with a supervisor for several learning rates, and the\nsupervisor-only baseline, in "
+        "the simulated corridor; 'wall-following' compares plain\nQ-learning with Dynamic-UPA "
+        "and 'obstacle-avoidance' the integral with the maximum\nestimator on the simulated "
+        "Khepera. See 'robotctl experiment corridor --help' etc."
+    )
+    p.epilog = f"examples:\n  {EXAMPLE}\n  {WALL_EXAMPLE}\n  {OBSTACLE_EXAMPLE}"
+    sub = p.add_subparsers(dest="study", required=True, metavar="EXPERIMENT")
+    c = sub.add_parser(
+        "corridor",
+        help="seeds 001/002's corridor study: tabular Q with a supervisor, per learning rate",
+        description=(
+            "Seeds 001/002's corridor study: tabular Q with a supervisor for several learning\n"
+            "rates, and the supervisor-only baseline, in the simulated corridor; a JSON of the\n"
+            "conditions and a table on stdout."
+        ),
+        epilog=f"example: {EXAMPLE}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    c.add_argument("--alphas", default="0.1,0.5,0.9", help="learning rates, comma-separated")
+    c.add_argument("--trials", type=int, default=5, help="trials per condition (seeds 0..N-1)")
+    c.add_argument("--episodes", type=int, default=15, help="episodes per trial")
+    c.add_argument("--obstacles", action="store_true",
                    help="the robustness course (a trashcan and a chair in the corridors)")
-    p.add_argument("--p-supervisor", default="0.5",
+    c.add_argument("--p-supervisor", default="0.5",
                    help="share of the supervisor's actions; comma-separated to compare, e.g. 0.5,0")
-    p.add_argument("--supervisor", type=Path, default=None, metavar="FILE",
+    c.add_argument("--supervisor", type=Path, default=None, metavar="FILE",
                    help="supervisor table from robotctl teleop --record (default: the fill plus "
                    "a scripted drive of the simulated route)")
-    p.add_argument("--config", type=Path, default=None,
+    c.add_argument("--config", type=Path, default=None,
                    help="TOML file of run parameters ([corridor], [tabular], [explore])")
-    p.add_argument("--json", type=Path, required=True, metavar="FILE", help="results file")
-    p.add_argument("--plot", type=Path, default=None, metavar="PNG",
+    c.add_argument("--json", type=Path, required=True, metavar="FILE", help="results file")
+    c.add_argument("--plot", type=Path, default=None, metavar="PNG",
                    help="also draw each condition's share of goal episodes per episode")
+    c.set_defaults(_experiment=_corridor)
+    for name, example, what in (
+        ("wall-following", WALL_EXAMPLE,
+         "plain Q-learning vs Dynamic-UPA tuning the RF while it learns"),
+        ("obstacle-avoidance", OBSTACLE_EXAMPLE,
+         "the integral vs the maximum IR estimator in the RF"),
+    ):
+        k = sub.add_parser(
+            name,
+            help=f"seed 000's {name} experiment on the simulated Khepera: {what}",
+            description=textwrap.fill(
+                f"Seed 000's {name} experiment on the simulated Khepera: {what}. Writes a "
+                "JSON table and a PNG of the Dynamic-UPA observers and theta over time (the "
+                "first run of each variant that has them).", 88),
+            epilog=f"example: {example}",
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        k.add_argument("--runs", type=int, default=5, help="runs per variant (default 5)")
+        k.add_argument("--seed", type=int, default=0,
+                       help="seed of the first run; run k: seed + k")
+        k.add_argument("--episodes", type=int, default=10,
+                       help="training episodes of 200 moves per run (default 10: 2000 "
+                       "iterations)")
+        k.add_argument("--json", type=Path, required=True, help="where to write the table")
+        k.add_argument("--plot", type=Path, default=None,
+                       help="PNG of observers and theta (default: the JSON's name with .png)")
+        k.add_argument("--out", type=Path, default=None,
+                       help="folder to keep every run's run directory in (default: none kept)")
+        k.set_defaults(_experiment=_khepera)
 
 
 def run(args: argparse.Namespace) -> int:
+    return args._experiment(args)
+
+
+def _corridor(args: argparse.Namespace) -> int:
     alphas = _numbers(args.alphas, "--alphas", 1e-9, 1.0)
     shares = _numbers(args.p_supervisor, "--p-supervisor", 0.0, 1.0)
     if args.trials < 1 or args.episodes < 1:
@@ -95,3 +162,36 @@ def run(args: argparse.Namespace) -> int:
 
 def _f(value: float | None, width: int = 9, digits: int = 1) -> str:
     return f"{value:>{width}.{digits}f}" if value is not None else f"{'-':>{width}}"
+
+
+def _khepera(args: argparse.Namespace) -> int:
+    plot = args.plot or args.json.with_suffix(".png")
+    check_out(args.json, [], "--json")
+    check_out(plot, [args.json], "--plot")
+    for flag, value in (("--runs", args.runs), ("--episodes", args.episodes)):
+        if value < 1:
+            raise ConfigError(f"{flag}: expected an integer >= 1, got {value}")
+    if args.seed < 0:
+        raise ConfigError(f"--seed: expected an integer >= 0, got {args.seed}")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    result = EXPERIMENTS[args.study](runs=args.runs, seed=args.seed, episodes=args.episodes,
+                                     out=args.out,
+                                     progress=lambda line: print(line, file=sys.stderr,
+                                                                 flush=True))
+    result["wall_s"] = round(time.monotonic() - t0, 1)
+    write_json(args.json, result)
+    firsts = {}
+    for variant, table in result.items():
+        rows = table.get("details", []) if isinstance(table, dict) else []
+        if rows and rows[0].get("dynamic_upa"):
+            firsts[variant] = rows[0]["dynamic_upa"]
+    if firsts:
+        upa_trajectories(firsts, plot, title=f"{args.study}: Dynamic-UPA, seed {args.seed}")
+    summary = {k: (v["test_collisions"] if "test_collisions" in v else
+                   f"{v['acceptable']}/{v['runs']} acceptable")
+               for k, v in result.items() if isinstance(v, dict)}
+    print(f"{args.study}: {summary}; {result['wall_s']} s; wrote {args.json}"
+          + (f", {plot}" if firsts else ""), file=sys.stderr)
+    return 0

@@ -3,10 +3,13 @@
 from robotctl.tasks.base import Detections, Observation, Senses, Start, Task
 from robotctl.tasks.centre import CentreConfig, CentreTask
 from robotctl.tasks.corridor import CorridorConfig, CorridorTask
+from robotctl.tasks.obstacle import ObstacleConfig, ObstacleTask
+from robotctl.tasks.wall import WallConfig, WallTask
 
-TASKS = ("centre", "corridor")
+TASKS = ("centre", "corridor", "obstacle", "wall")
 
 __all__ = [
     "TASKS", "CentreConfig", "CentreTask", "CorridorConfig", "CorridorTask", "Detections",
-    "Observation", "Senses", "Start", "Task",
+    "ObstacleConfig", "ObstacleTask", "Observation", "Senses", "Start", "Task", "WallConfig",
+    "WallTask",
 ]

@@ -59,6 +59,10 @@ class Start:
         pose: absolute pose (x m, y m, heading rad), or None for a landmark start.
         landmark: colour of the landmark that fixes the start, or None.
         landmark_xy: where it appears, normalised image coordinates in [0, 1].
+        free_xy: anywhere free near this point, fractions in [0, 1] of the arena's width and
+            height, facing ``heading_rad``, or None.
+        marked: the arena's start mark number ``marked`` (modulo how many it has; the wall
+            course's marks are by a wall, facing along it), or None.
     """
 
     label: str
@@ -66,6 +70,8 @@ class Start:
     pose: Pose | None = None
     landmark: str | None = None
     landmark_xy: tuple[float, float] | None = None
+    free_xy: tuple[float, float] | None = None
+    marked: int | None = None
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,10 @@ class Task(ABC):
     senses: Senses
     deds: Deds | None = None
     """Discrete-event tasks: their state layout and action mask (:mod:`robotctl.deds`)."""
+    uses_camera: bool = True
+    """Whether the task may need the camera (false: the env opens none; ``senses.colours`` is
+    empty). :func:`robotctl.build.build_env` opens one only if this holds and the task senses
+    colours."""
 
     @abstractmethod
     def start(self, rng: np.random.Generator) -> Start:
