@@ -1,14 +1,28 @@
-"""Named simulated set-ups: the arena, walls, sensors, ceiling patches and camera for each task."""
+"""Named simulated set-ups: the arena, its walls and obstacles, and the camera, range finder or
+IR sensors for each task.
+
+Thymio scenarios (``centre``, ``colours``) have a ceiling and an upward camera; the corridor
+scenarios (``corridor``, ``corridor-obstacles``) a Thymio with a laser range finder in an office
+course of walls; Khepera scenarios (``obstacle``, ``constrained``, ``wall``) have IR proximity
+sensors and no camera:
+
+* ``obstacle``: a 0.8 m x 0.8 m open arena with six round obstacles (25-40 mm) and a block;
+* ``constrained``: a 0.5 m x 0.5 m arena crowded with small 8 mm pins, 0.1 m apart;
+* ``wall``: a wall-following course, a 0.9 m x 0.6 m room whose walls have two bays and a
+  corner block to follow around (starts by the wall, which is on the robot's right).
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from sim_backend.camera import CeilingPatch, PinholeCamera
 from sim_backend.corridor import CORRIDOR_START, corridor_walls
 from sim_backend.rangefinder import RangeFinder
-from sim_backend.robots import THYMIO2, RobotSpec
-from sim_backend.world import Wall
+from sim_backend.robots import KHEPERA2, THYMIO2, RobotSpec
+from sim_backend.sensors import IRSpec
+from sim_backend.world import Circle, Wall
 
 
 @dataclass(frozen=True)
@@ -21,18 +35,27 @@ class Scenario:
         patches: coloured discs on the ceiling.
         camera: the upward camera (its ``ceiling_height_m`` is the ceiling above the lens).
         start: the robot's pose when the world is built, (x m, y m, heading rad).
-        walls: static walls inside the arena.
+        walls: static walls inside the arena (the corridor course; the wall course's bays).
         range_finder: the robot's laser scanner, or None (no ``range_scan`` in readings).
+        circles: round obstacles inside the arena.
+        wall_radius_m: half the thickness of the border and walls, m.
+        ir: the robot's IR ring, or None (Thymio scenarios: none simulated).
+        starts: poses episodes may start from (used by tasks that start by a wall); empty:
+            anywhere free.
     """
 
     robot: RobotSpec
     width_m: float
     height_m: float
     patches: tuple[CeilingPatch, ...]
-    camera: PinholeCamera = field(default_factory=PinholeCamera)
+    camera: PinholeCamera | None = field(default_factory=PinholeCamera)
     start: tuple[float, float, float] = (2.0, 2.0, 0.0)
     walls: tuple[Wall, ...] = ()
     range_finder: RangeFinder | None = None
+    circles: tuple[Circle, ...] = ()
+    wall_radius_m: float = 0.02
+    ir: IRSpec | None = None
+    starts: tuple[tuple[float, float, float], ...] = ()
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -72,3 +95,32 @@ SCENARIOS: dict[str, Scenario] = {
         walls=corridor_walls(obstacles=True), range_finder=RangeFinder(),
     ),
 }
+
+_PINS = tuple(((0.05 + 0.1 * i + 0.05 * (j % 2), 0.05 + 0.1 * j), 0.004)
+              for j in range(5) for i in range(4 + (j % 2 == 0)) if (i, j) != (2, 2))
+
+SCENARIOS.update({
+    "obstacle": Scenario(
+        robot=KHEPERA2, width_m=0.8, height_m=0.8, patches=(), camera=None,
+        start=(0.4, 0.4, 0.0), wall_radius_m=0.005, ir=IRSpec(),
+        circles=(((0.2, 0.2), 0.03), ((0.6, 0.25), 0.04), ((0.25, 0.6), 0.025),
+                 ((0.55, 0.6), 0.03), ((0.4, 0.15), 0.025), ((0.7, 0.45), 0.025)),
+        walls=(((0.1, 0.4), (0.2, 0.4)),),
+    ),
+    "constrained": Scenario(
+        robot=KHEPERA2, width_m=0.5, height_m=0.5, patches=(), camera=None,
+        start=(0.25, 0.25, 0.0), wall_radius_m=0.005, ir=IRSpec(), circles=_PINS,
+    ),
+    "wall": Scenario(
+        robot=KHEPERA2, width_m=0.9, height_m=0.6, patches=(), camera=None,
+        start=(0.45, 0.57, 0.0), wall_radius_m=0.005, ir=IRSpec(),
+        # two bays in the south wall and a block in the north-east corner
+        walls=(((0.25, 0.0), (0.25, 0.12)), ((0.25, 0.12), (0.4, 0.12)),
+                  ((0.4, 0.12), (0.4, 0.0)), ((0.6, 0.0), (0.6, 0.08)),
+                  ((0.6, 0.08), (0.7, 0.08)), ((0.7, 0.08), (0.7, 0.0)),
+                  ((0.75, 0.6), (0.75, 0.45)), ((0.75, 0.45), (0.9, 0.45))),
+        # 15 mm from a wall, facing along it with the wall on the right (counter-clockwise)
+        starts=((0.12, 0.048, 0.0), (0.852, 0.25, math.pi / 2), (0.5, 0.552, math.pi),
+                (0.048, 0.35, -math.pi / 2)),
+    ),
+})

@@ -220,3 +220,23 @@ def test_experiment_command_rejects_bad_options_in_one_line(tmp_path, capsys, ar
     assert main(["experiment", "corridor", *args, "--json", str(tmp_path / "x.json")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+@pytest.mark.parametrize(("argv", "says"), [
+    (["experiment"], ["corridor", "wall-following", "obstacle-avoidance", "examples:",
+                      "robotctl experiment corridor --alphas", "robotctl experiment wall-following",
+                      "robotctl experiment obstacle-avoidance"]),
+    (["experiment", "corridor"], ["tabular Q with a supervisor", "--p-supervisor",
+                                  "example: robotctl experiment corridor "]),
+    (["experiment", "wall-following"], ["Dynamic-UPA", "--runs",
+                                        "example: robotctl experiment wall-following "]),
+    (["experiment", "obstacle-avoidance"], ["maximum IR estimator", "--runs",
+                                            "example: robotctl experiment obstacle-avoidance "]),
+])
+def test_experiment_help_says_what_each_study_does_with_an_example(capsys, argv, says):
+    with pytest.raises(SystemExit) as e:
+        main([*argv, "--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    for text in says:
+        assert text in out

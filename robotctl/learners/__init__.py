@@ -15,6 +15,7 @@ import numpy as np
 from robotctl.checkpoint import load_npz
 from robotctl.errors import CheckpointError, ConfigError
 from robotctl.learners.base import Experience, Learner, Policy, WirePolicy
+from robotctl.learners.rbf import RBFConfig, RBFLearner
 from robotctl.learners.table import RasterConfig, RasterLearner
 from robotctl.learners.tabular import TabularConfig, TabularLearner
 from robotctl.learners.uniform import UniformLearner
@@ -25,6 +26,7 @@ __all__ = [
     "Experience",
     "Learner",
     "Policy",
+    "RBFConfig",
     "RasterConfig",
     "TabularConfig",
     "WireFitConfig",
@@ -33,17 +35,17 @@ __all__ = [
     "make_learner",
 ]
 
-LEARNERS = ("wirefit", "raster", "random", "tabular")
+LEARNERS = ("wirefit", "raster", "rbf", "random", "tabular")
 
-_CONFIGS = {"wirefit": WireFitConfig, "raster": RasterConfig, "random": type(None),
-            "tabular": TabularConfig}
+_CONFIGS = {"wirefit": WireFitConfig, "raster": RasterConfig, "rbf": RBFConfig,
+            "random": type(None), "tabular": TabularConfig}
 
 
 def make_learner(
     name: str,
     state_dim: int,
     action_dim: int,
-    config: WireFitConfig | RasterConfig | TabularConfig | None = None,
+    config: WireFitConfig | RasterConfig | RBFConfig | TabularConfig | None = None,
     seed: int = 0,
     *,
     action_mask: np.ndarray | None = None,
@@ -51,7 +53,8 @@ def make_learner(
     """A fresh learner of kind ``name`` (one of :data:`LEARNERS`).
 
     Args:
-        name: one of :data:`LEARNERS`; "tabular" needs a discrete task's ``action_mask``.
+        name: one of :data:`LEARNERS`: "wirefit", "raster", "rbf" (growing RBF, scalar
+            actions), "random", or "tabular", which needs a discrete task's ``action_mask``.
         state_dim: length of a state vector.
         action_dim: length of an action vector (components in [-1, 1]).
         config: the learner's config dataclass, or ``None`` for its tuned defaults ("random"
@@ -73,6 +76,8 @@ def make_learner(
         return WireFitLearner(state_dim, action_dim, config, seed)
     if name == "raster":
         return RasterLearner(state_dim, action_dim, config, seed)
+    if name == "rbf":
+        return RBFLearner(state_dim, action_dim, config, seed)
     if name == "tabular":
         if action_mask is None:
             raise ConfigError("learner 'tabular' needs a task with discrete states and actions "
@@ -88,8 +93,8 @@ def load_checkpoint(path: Path) -> Learner:
         CheckpointError: missing, corrupt or unknown-kind file (the message names ``path``).
     """
     kind, arrays, meta = load_npz(path)
-    classes = {"wirefit": WireFitLearner, "raster": RasterLearner, "random": UniformLearner,
-               "tabular": TabularLearner}
+    classes = {"wirefit": WireFitLearner, "raster": RasterLearner, "rbf": RBFLearner,
+               "random": UniformLearner, "tabular": TabularLearner}
     if kind not in classes:
         raise CheckpointError(f"{path}: checkpoint holds a {kind!r}, not a learner")
     return classes[kind].restore(arrays, meta, str(path))
