@@ -23,6 +23,7 @@ import argparse
 import contextlib
 import curses
 import dataclasses
+import os
 import signal
 from collections.abc import Callable
 from pathlib import Path
@@ -67,8 +68,7 @@ def run(args: argparse.Namespace) -> int:
     config = dataclasses.replace(base, run=dataclasses.replace(
         base.run, task="corridor", driver=args.driver, clock="lockstep"))
     source = str(args.config or "defaults")
-    # a hung-up terminal unwinds like SIGTERM: the handler robotctl.cli installed for it
-    previous = signal.signal(signal.SIGHUP, signal.getsignal(signal.SIGTERM))
+    previous = signal.signal(signal.SIGHUP, _hung_up(signal.getsignal(signal.SIGTERM)))
     try:
         if args.learn is not None:
             return _learn(args, config, source)
@@ -80,6 +80,19 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGHUP, previous)
     print(f"recorded {recorded} moves into {args.record}; motors stopped")
     return 0
+
+
+def _hung_up(terminate: Callable) -> Callable:
+    """A SIGHUP handler: the terminal is gone, so stdout and stderr go to /dev/null (a write or
+    the interpreter's last flush to a hung-up pty would fail, and turn exit 143 into 120), then
+    it unwinds like SIGTERM, through ``terminate``: the handler robotctl.cli installed."""
+    def handler(signum: int, frame: object) -> None:
+        null = os.open(os.devnull, os.O_WRONLY)
+        for fd in (1, 2):
+            os.dup2(null, fd)
+        os.close(null)
+        terminate(signum, frame)
+    return handler
 
 
 class Released(RobotctlError):
