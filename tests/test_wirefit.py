@@ -3,6 +3,8 @@ checkpoints, determinism, snapshots; and the learner registry."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -15,7 +17,7 @@ from robotctl.learners import (
     load_checkpoint,
     make_learner,
 )
-from robotctl.learners.wirefit import WireNet, td_target, wire_q, wire_q_grad
+from robotctl.learners.wirefit import ACTIVATIONS, WireNet, td_target, wire_q, wire_q_grad
 from robotctl.learning import LearnerError, LearnerThread
 
 C, EPS = 0.05, 1e-3
@@ -84,15 +86,16 @@ def test_seed_equations_21_22_hold_except_eq21_at_the_best_wire():
     assert abs(dq[best] - eq21[best]) > 1e-3  # eq. 21 misses the q_max term (seed's caveat)
 
 
-def test_gradients_through_network_weights_match_finite_differences():
+@pytest.mark.parametrize("activation", ACTIVATIONS)
+def test_gradients_through_network_weights_match_finite_differences(activation):
     rng = np.random.default_rng(3)
-    net = WireNet(2, 2, (5, 4), 3, np.zeros(2), np.ones(2))
+    net = WireNet(2, 2, (5, 4), 3, np.zeros(2), np.ones(2), activation=activation)
     net.theta[:] = rng.normal(0, 0.7, net.theta.shape)
     states, actions = rng.random((4, 2)), rng.uniform(-1, 1, (4, 2))
     target = rng.uniform(-1, 0, 4)
 
     def loss(theta):
-        other = WireNet(2, 2, (5, 4), 3, np.zeros(2), np.ones(2), theta)
+        other = WireNet(2, 2, (5, 4), 3, np.zeros(2), np.ones(2), theta, activation)
         u, q, _ = other.forward(states)
         return float(0.5 * ((wire_q(u, q, actions, C, EPS) - target) ** 2).sum())
 
@@ -104,10 +107,11 @@ def test_gradients_through_network_weights_match_finite_differences():
     np.testing.assert_allclose(grad, central_diff(loss, net.theta.copy()), rtol=1e-5, atol=1e-8)
 
 
-def test_one_learn_step_descends_the_loss_gradient():
-    """momentum 0, no replay: theta moves by -lr * dL/dtheta, target held fixed (semi-gradient)."""
-    cfg = WireFitConfig(hidden=(6,), n_wires=3, lr=0.01, momentum=0.0, replay=0, gamma=0.9,
-                        target="q")
+def one_step(optimizer: str, lr: float):
+    """One learn() without replay: the weights after it, before it and dL/dtheta (finite
+    differences, the target held fixed: semi-gradient)."""
+    cfg = WireFitConfig(hidden=(6,), n_wires=3, lr=lr, momentum=0.0, replay=0, gamma=0.9,
+                        target="q", optimizer=optimizer)
     learner = make_learner("wirefit", 2, 2, cfg, seed=1)
     s, a, s2 = np.array([0.3, 0.6]), np.array([0.2, -0.5]), np.array([0.4, 0.5])
     net = learner.net.copy()
@@ -115,13 +119,28 @@ def test_one_learn_step_descends_the_loss_gradient():
     target = -0.2 + 0.9 * q2.max()
 
     def loss(theta):
-        other = WireNet(2, 2, (6,), 3, np.zeros(2), np.ones(2), theta)
+        other = WireNet(2, 2, (6,), 3, np.zeros(2), np.ones(2), theta, cfg.activation)
         u, q, _ = other.forward(s[None])
         return float(0.5 * (wire_q(u, q, a[None], cfg.smoothing, cfg.eps)[0] - target) ** 2)
 
-    expected = net.theta - cfg.lr * central_diff(loss, net.theta.copy())
+    grad = central_diff(loss, net.theta.copy())
     learner.learn(Experience(s, a, -0.2, s2, False))
-    np.testing.assert_allclose(learner.net.theta, expected, rtol=1e-7, atol=1e-10)
+    return learner.net.theta, net.theta, grad
+
+
+def test_one_momentum_step_descends_the_loss_gradient():
+    """momentum 0: theta moves by -lr * dL/dtheta."""
+    after, before, grad = one_step("momentum", 0.01)
+    np.testing.assert_allclose(after, before - 0.01 * grad, rtol=1e-7, atol=1e-10)
+
+
+def test_one_adam_step_moves_each_weight_by_lr_against_its_gradient():
+    """Adam's first step (bias-corrected) is -lr * sign(g) per weight, whatever |g|."""
+    after, before, grad = one_step("adam", 0.002)
+    clear = np.abs(grad) > 1e-3  # the rest: weights the sample barely reaches, or not at all
+    assert clear.sum() > 20
+    np.testing.assert_allclose((after - before)[clear], -0.002 * np.sign(grad[clear]), rtol=1e-3)
+    assert np.abs(after - before).max() <= 0.002 * (1 + 1e-9)
 
 
 def test_td_targets_by_hand():
@@ -170,7 +189,7 @@ def target_q(x: np.ndarray, u: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("mode, batch_size", [("random", 1), ("recent", 1), ("random", 4)])
 def test_supervised_fit_reduces_error(mode, batch_size):
     """Terminal transitions (no bootstrap) make the target the reward: plain regression."""
-    cfg = WireFitConfig(replay=8, replay_mode=mode, batch_size=batch_size, lr=0.01, target="q")
+    cfg = WireFitConfig(replay=8, replay_mode=mode, batch_size=batch_size, target="q")
     learner = make_learner("wirefit", 2, 2, cfg, seed=0)
     rng = np.random.default_rng(1)
     test_x, test_u = rng.random((200, 2)), rng.uniform(-1, 1, (200, 2))
@@ -262,6 +281,22 @@ def test_missing_and_inconsistent_checkpoints(tmp_path):
         load_checkpoint(path)
 
 
+def test_a_checkpoint_from_before_adam_and_rectifiers_is_refused_by_name(tmp_path):
+    """Its tanh weights would load into a rectifier network without a word: refuse it."""
+    path = tmp_path / "old.npz"
+    trained().save(path)
+    data = dict(np.load(path))
+    header = json.loads(data["__header__"].tobytes())
+    for key in ("activation", "optimizer"):
+        del header["meta"]["config"][key]
+    data["__header__"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+    del data["second_moment"]
+    np.savez(path, **data)
+    with pytest.raises(CheckpointError, match="old.npz: wirefit checkpoint from an older "
+                       "robotctl .*activation, optimizer"):
+        load_checkpoint(path)
+
+
 def test_registry_makes_every_learner_and_checks_configs():
     assert LEARNERS == ("wirefit", "raster", "random")
     for name in LEARNERS:
@@ -281,6 +316,8 @@ def test_registry_makes_every_learner_and_checks_configs():
         ({"lr": 0.0}, "^lr: expected"),
         ({"momentum": 1.0}, "^momentum: expected"),
         ({"qmax_grad": "sometimes"}, "^qmax_grad: expected"),
+        ({"activation": "sigmoid"}, "^activation: expected"),
+        ({"optimizer": "sgd"}, "^optimizer: expected"),
         ({"replay_mode": "all"}, "replay_mode"),
         ({"wire_spread": 1.0}, "wire_spread"),
         ({"batch_size": 0}, "batch_size"),
@@ -300,17 +337,17 @@ def test_state_bounds_must_fit_the_state():
 
 
 def test_divergence_is_one_clear_error_through_the_learner_thread(caplog):
-    learner = make_learner("wirefit", state_dim=2, action_dim=2,
-                           config=WireFitConfig(replay=0, batch_size=1), seed=0)
+    # Momentum SGD: a huge reward makes its step huge (Adam's steps stay near lr per weight).
+    config = WireFitConfig(replay=0, batch_size=1, optimizer="momentum")
+    learner = make_learner("wirefit", state_dim=2, action_dim=2, config=config, seed=0)
     huge = Experience(np.array([0.2, 0.3]), np.array([0.5, -0.5]), -1e300,
                       np.array([0.3, 0.3]), False)
     with pytest.raises(DivergedError, match=r"wire fitting diverged at update \d+: .*lower "
                                             "wirefit.lr"):
         learner.learn(huge)
         learner.learn(huge)
-    thread = LearnerThread(make_learner("wirefit", state_dim=2, action_dim=2,
-                                        config=WireFitConfig(replay=0, batch_size=1), seed=0),
-                           lockstep=True)
+    thread = LearnerThread(make_learner("wirefit", state_dim=2, action_dim=2, config=config,
+                                        seed=0), lockstep=True)
     failed = pytest.raises(LearnerError, match="^learner thread failed: wire fitting diverged")
     with failed, thread:  # offer() raises it, and so does stopping the thread
         for _ in range(3):

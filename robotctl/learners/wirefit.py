@@ -8,11 +8,22 @@ outputs) and a value ``q_i``. The value of any action ``u`` is interpolated (see
 
 so ``max_u Q(x, u) = max_i q_i``, reached at the best wire's action: Q-learning needs no search.
 A sample is learned by minimising ``1/2 (Q(x, u) - Q_t)^2`` by back-propagation through the
-interpolator (eqs. 20-22) into the network, with momentum (eq. 14). After each new sample,
+interpolator (eqs. 20-22) into the network. After each new sample,
 ``replay`` past ones are re-presented (persistent excitation). ``batch_size=1`` is the seed's
 incremental back-propagation, one update per sample; the default presents the new sample and its
 replays in order in chunks of ``batch_size`` with summed gradients: on the centre-task twin that
 learned better (it affords 4x the replay) in 40% of the CPU time.
+
+Two defaults depart from the seed, measured on the centre task (BENCHMARKS.md):
+
+* ``activation="relu"``: rectifier hidden units instead of tanh. The centre task's value is a
+  cone, ``-|x - x*|``, and its tip is where precision matters: rectifiers bend sharply where tanh
+  units round it off. (A tanh network with zero biases also starts as an odd function of the
+  centred state, while the cone is even; random initial biases shortened the parameter test's
+  plateau at the mean reward, rectifiers removed it.)
+* ``optimizer="adam"``: Adam (Kingma & Ba) with ``beta1 = momentum``, ``beta2 = 0.999``, instead
+  of momentum SGD (eq. 14, ``optimizer="momentum"``): a step of about ``lr`` per weight whatever
+  the scale of its gradient.
 
 Eq. 21 treats ``q_max`` as a constant and is wrong for the best wire (the seed's caveat).
 ``qmax_grad="exact"`` adds the missing term (every ``dist_i`` depends on ``q_max``), which matches
@@ -28,7 +39,7 @@ learning (Harmon & Baird, as Gaskett uses it, time step 1) with the wires holdin
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +52,12 @@ from robotctl.learners.replay import REPLAY_MODES, ReplayBuffer
 
 QMAX_GRADS = ("exact", "skip")
 TARGETS = ("q", "advantage")
+ACTIVATIONS = ("relu", "tanh")
+OPTIMIZERS = ("adam", "momentum")
+
+# Adam's second-moment decay and the floor of its denominator (Kingma & Ba's defaults).
+_ADAM_BETA2 = 0.999
+_ADAM_EPS = 1e-8
 
 # Output weights start this much smaller than Glorot, so every state starts with the spread
 # wire layout of the output biases (field notes: wires spread over the action space mattered).
@@ -52,13 +69,19 @@ class WireFitConfig:
     """Hyper-parameters of the wire-fitting learner (defaults tuned on the centre-task twin)."""
 
     hidden: tuple[int, ...] = (32, 32)
-    """Widths of the hidden tanh layers of the MLP."""
+    """Widths of the hidden layers of the MLP."""
+    activation: str = "relu"
+    """Hidden units: "relu" (rectifiers) or "tanh" (the seed's)."""
     n_wires: int = 8
     """Number of wires (action, value) the network outputs per state."""
-    lr: float = 0.01
-    """Learning rate of the back-propagation (gradients are summed over a batch)."""
+    optimizer: str = "adam"
+    """Weight updates: "adam" (Adam, ``beta1 = momentum``) or "momentum" (the seed's momentum
+    SGD, eq. 14)."""
+    lr: float = 0.002
+    """Learning rate of the back-propagation, > 0: Adam's step size per weight, or momentum
+    SGD's factor on the gradient summed over a batch."""
     momentum: float = 0.9
-    """Momentum of the weight updates (eq. 14), in [0, 1)."""
+    """Momentum of the weight updates (eq. 14; Adam's ``beta1``), in [0, 1)."""
     gamma: float = 0.8
     """Discount factor, in [0, 1]."""
     smoothing: float = 0.01
@@ -96,6 +119,8 @@ class WireFitConfig:
     def __post_init__(self) -> None:
         checks = [
             ("hidden", len(self.hidden) > 0 and all(h >= 1 for h in self.hidden), "widths >= 1"),
+            ("activation", self.activation in ACTIVATIONS, f"one of {ACTIVATIONS}"),
+            ("optimizer", self.optimizer in OPTIMIZERS, f"one of {OPTIMIZERS}"),
             ("n_wires", self.n_wires >= 1, ">= 1"),
             ("lr", finite(self.lr) and self.lr > 0, "a finite number > 0"),
             ("momentum", 0 <= self.momentum < 1, "in [0, 1)"),
@@ -182,8 +207,9 @@ def _dist(u, q, actions, c, eps):
 class WireNet:
     """The MLP state -> wires. All weights live in one flat vector ``theta``.
 
-    Layer ``i`` computes ``a_{i+1} = tanh(a_i @ W_i.T + b_i)`` (no tanh on the output layer); the
-    output holds ``n * d`` wire-action pre-activations (``u = tanh(.)``) then ``n`` values.
+    Hidden layer ``i`` computes ``a_{i+1} = f(a_i @ W_i.T + b_i)``, ``f`` the ``activation``
+    ("relu": ``max(0, .)``, "tanh"); the output layer is linear and holds ``n * d`` wire-action
+    pre-activations (``u = tanh(.)``, so wire actions stay in [-1, 1]) then ``n`` values.
     """
 
     def __init__(
@@ -195,9 +221,12 @@ class WireNet:
         low: np.ndarray,
         high: np.ndarray,
         theta: np.ndarray | None = None,
+        activation: str = "relu",
     ) -> None:
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation must be one of {ACTIVATIONS}, got {activation!r}")
         self.state_dim, self.action_dim, self.n_wires = state_dim, action_dim, n_wires
-        self.hidden = tuple(hidden)
+        self.hidden, self.activation = tuple(hidden), activation
         self.low, self.high = low, high
         self._mid, self._scale = (high + low) / 2, 2.0 / (high - low)
         self.sizes = (state_dim, *hidden, n_wires * (action_dim + 1))
@@ -227,14 +256,17 @@ class WireNet:
             self.low,
             self.high,
             self.theta.copy(),
+            self.activation,
         )
 
     def forward(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         """Wires for ``states`` (B, state_dim): ``u`` (B, n, d), ``q`` (B, n), layer inputs."""
         a = (states - self._mid) * self._scale
         acts = [a]
+        relu = self.activation == "relu"
         for w, b in self.layers[:-1]:
-            a = np.tanh(a @ w.T + b)
+            z = a @ w.T + b
+            a = np.maximum(z, 0.0, out=z) if relu else np.tanh(z, out=z)
             acts.append(a)
         w, b = self.layers[-1]
         out = a @ w.T + b
@@ -255,12 +287,14 @@ class WireNet:
         ``du`` (B, n, d) and ``dq`` (B, n) are dL/du and dL/dq; ``acts`` from :meth:`forward`.
         """
         g = np.concatenate([(du * (1.0 - u * u)).reshape(len(dq), -1), dq], axis=1)
+        relu = self.activation == "relu"
         for i in range(len(self.layers) - 1, -1, -1):
             gw, gb = grads[i]
             np.matmul(g.T, acts[i], out=gw)
             g.sum(0, out=gb)
             if i:
-                g = (g @ self.layers[i][0]) * (1.0 - acts[i] * acts[i])
+                a = acts[i]
+                g = (g @ self.layers[i][0]) * ((a > 0) if relu else (1.0 - a * a))
 
     def initialise(self, rng: np.random.Generator, spread: float, q_init: float) -> None:
         """Glorot-uniform weights, zero hidden biases, wire actions spread, values ``q_init``."""
@@ -318,7 +352,8 @@ class WireFitPolicy:
 
 
 class WireFitLearner(Learner):
-    """Wire fitting trained by back-propagation with momentum and replay (persistent excitation).
+    """Wire fitting trained by back-propagation (Adam or momentum SGD) with replay (persistent
+    excitation).
 
     Args:
         state_dim: length of a state vector.
@@ -337,9 +372,11 @@ class WireFitLearner(Learner):
         self.state_dim, self.action_dim, self.seed = state_dim, action_dim, seed
         self.rng = np.random.default_rng(seed)
         low, high = _bounds(cfg.state_low, cfg.state_high, state_dim)
-        self.net = WireNet(state_dim, action_dim, cfg.hidden, cfg.n_wires, low, high)
+        self.net = WireNet(state_dim, action_dim, cfg.hidden, cfg.n_wires, low, high,
+                           activation=cfg.activation)
         self.net.initialise(self.rng, cfg.wire_spread, cfg.q_init)
-        self.velocity = np.zeros_like(self.net.theta)
+        self.velocity = np.zeros_like(self.net.theta)  # momentum SGD's velocity, Adam's mean
+        self.second_moment = np.zeros_like(self.net.theta)  # Adam's mean squared gradient
         self._grad = np.zeros_like(self.net.theta)
         self._grad_views = self.net.views(self._grad)
         self.replay = ReplayBuffer(cfg.replay_capacity, state_dim, action_dim)
@@ -374,7 +411,7 @@ class WireFitLearner(Learner):
         buf.add(s[0], a[0], r[0], s2[0], done[0])
 
     def _update(self, s, a, r, s2, done) -> None:
-        """One momentum step on the summed loss 1/2 (Q(s, a) - target)^2 over the rows."""
+        """One optimizer step on the summed loss 1/2 (Q(s, a) - target)^2 over the rows."""
         cfg, n = self.config, len(s)
         u_all, q_all, acts = self.net.forward(np.concatenate([s, s2]))
         u, q = u_all[:n], q_all[:n]
@@ -382,20 +419,36 @@ class WireFitLearner(Learner):
         value, dq, du = wire_q_grad(u, q, a, cfg.smoothing, cfg.eps, cfg.qmax_grad)
         err = (value - target)[:, None]
         self.net.backward([x[:n] for x in acts], u, du * err[..., None], dq * err, self._grad_views)
-        self.velocity *= cfg.momentum
-        self._grad *= cfg.lr
-        self.velocity -= self._grad
-        self.net.theta += self.velocity
         self.updates += 1
+        g = self._grad
+        if cfg.optimizer == "momentum":
+            self.velocity *= cfg.momentum
+            g *= cfg.lr
+            self.velocity -= g
+            self.net.theta += self.velocity
+            return
+        b1, t = cfg.momentum, self.updates
+        self.velocity *= b1
+        self.velocity += (1.0 - b1) * g
+        g *= g
+        self.second_moment *= _ADAM_BETA2
+        self.second_moment += (1.0 - _ADAM_BETA2) * g
+        step = cfg.lr * np.sqrt(1.0 - _ADAM_BETA2**t) / (1.0 - b1**t)
+        np.sqrt(self.second_moment, out=g)
+        g += _ADAM_EPS
+        np.divide(self.velocity, g, out=g)
+        g *= step
+        self.net.theta -= g
 
     def snapshot(self) -> WireFitPolicy:
         """An independent frozen copy (the weights are copied, ~2,000 floats by default)."""
         return WireFitPolicy(self.net.copy(), self.config.smoothing, self.config.eps)
 
     def save(self, path: Path, *, extra: dict | None = None) -> None:
-        """Checkpoint weights, momentum, replay buffer and rng: a loaded learner continues
+        """Checkpoint weights, optimizer state, replay buffer and rng: a loaded learner continues
         bit-identically."""
-        arrays = {"theta": self.net.theta, "velocity": self.velocity, **self.replay.arrays()}
+        arrays = {"theta": self.net.theta, "velocity": self.velocity,
+                  "second_moment": self.second_moment, **self.replay.arrays()}
         meta = {
             "config": asdict(self.config),
             "state_dim": self.state_dim,
@@ -410,21 +463,30 @@ class WireFitLearner(Learner):
     def restore(cls, arrays: dict[str, np.ndarray], meta: dict, where: str) -> WireFitLearner:
         """Rebuild a learner from :meth:`save` output; ``where`` names the file in errors."""
         try:
+            saved = meta["config"]
+            missing = sorted(f.name for f in fields(WireFitConfig) if f.name not in saved)
+            if missing:
+                raise CheckpointError(
+                    f"{where}: wirefit checkpoint from an older robotctl (its config has no "
+                    f"{', '.join(missing)}): its weights do not fit this learner; train anew")
             config = WireFitConfig(
-                **{k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()}
+                **{k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}
             )
             learner = cls(meta["state_dim"], meta["action_dim"], config, meta["seed"])
             theta, velocity = arrays["theta"], arrays["velocity"]
+            second_moment = arrays["second_moment"]
             learner.rng.bit_generator.state = meta["rng"]
             learner.updates = meta["updates"]
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"{where}: bad wirefit checkpoint ({e!r})") from e
-        if theta.shape != learner.net.theta.shape or velocity.shape != theta.shape:
+        if theta.shape != learner.net.theta.shape or not (
+                velocity.shape == second_moment.shape == theta.shape):
             raise CheckpointError(
                 f"{where}: weights have shape {theta.shape}, the config needs "
                 f"{learner.net.theta.shape}"
             )
         learner.net.theta[:] = theta
         learner.velocity[:] = velocity
+        learner.second_moment[:] = second_moment
         learner.replay.restore(arrays, where)
         return learner
