@@ -11,9 +11,11 @@ Modes:
   what the seed describes. With one wire ``S = 0`` and every action is random.
 * ``"none"``: always greedy.
 
-In "epsilon" mode ``epsilon`` can fade: with ``decay_episodes`` > 0 it falls linearly from
-``epsilon`` in episode 0 to ``epsilon_min`` in episode ``decay_episodes`` and stays there
+In "epsilon" mode ``epsilon`` fades by default: with ``decay_episodes`` > 0 it falls linearly
+from ``epsilon`` in episode 0 to ``epsilon_min`` in episode ``decay_episodes`` and stays there
 (seeds 001/002's schedule 0.90, 0.84, ..., 0.06 is epsilon 0.9, epsilon_min 0.06, 14 episodes).
+The default, 0.5 to 0.05 over 20 episodes, stops acting at random once the learner has had time
+to become sure; ``decay_episodes = 0`` keeps epsilon fixed (the seed's constant epsilon).
 
 A random action is Gaussian around the greedy action (``sigma`` per component, clipped to
 [-1, 1]), or uniform over [-1, 1]^d when ``sigma`` is 0. All randomness comes from the caller's
@@ -45,7 +47,7 @@ class ExploreConfig:
     """Probability of a random action in "epsilon" mode, in [0, 1] (in episode 0 if it decays)."""
     epsilon_min: float = 0.05
     """Where a decaying epsilon ends, in [0, epsilon]."""
-    decay_episodes: int = 0
+    decay_episodes: int = 20
     """Episodes over which epsilon falls linearly to ``epsilon_min``, >= 0; 0 keeps it fixed."""
     sigma: float = 0.2
     """Standard deviation of a random action around the greedy one, per component in action

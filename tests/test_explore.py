@@ -40,7 +40,8 @@ def choose_many(config, policy, n=2000, seed=0):
 
 def test_epsilon_zero_is_greedy():
     policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
-    actions, ps = choose_many(ExploreConfig(mode="epsilon", epsilon=0.0), policy, n=50)
+    actions, ps = choose_many(ExploreConfig(mode="epsilon", epsilon=0.0, decay_episodes=0),
+                              policy, n=50)
     assert np.all(ps == 0)
     np.testing.assert_array_equal(actions, np.tile(policy.greedy(STATE), (50, 1)))
 
@@ -144,7 +145,15 @@ def test_a_decaying_epsilon_follows_the_seeds_linear_schedule():
     expected = [0.90, 0.84, 0.78, 0.72, 0.66, 0.60, 0.54, 0.48, 0.42, 0.36, 0.30, 0.24, 0.18,
                 0.12, 0.06, 0.06]
     np.testing.assert_allclose(schedule, expected, atol=1e-12)
-    assert make_explorer(ExploreConfig(epsilon=0.3)).epsilon(50) == 0.3  # no decay: fixed
+    fixed = make_explorer(ExploreConfig(epsilon=0.3, decay_episodes=0))
+    assert fixed.epsilon(50) == 0.3  # no decay: fixed
+
+
+def test_the_default_epsilon_fades_to_its_minimum_by_episode_20():
+    explorer = make_explorer()
+    assert explorer.epsilon(0) == 0.5
+    assert explorer.epsilon(10) == pytest.approx(0.275)
+    assert explorer.epsilon(20) == explorer.epsilon(1000) == pytest.approx(0.05)
 
 
 def test_the_controller_explores_with_each_episodes_epsilon():
