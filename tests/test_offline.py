@@ -188,7 +188,7 @@ def test_default_params_are_the_config_defaults_and_on_every_list():
         defaults = default_params(learner)
         assert params_of(learner, index_state(learner, defaults)) == defaults
         assert len({p.name for p in params}) == len(params)
-    assert default_params("wirefit") == {"neurons": 32, "nn_lr": 0.01, "momentum": 0.9,
+    assert default_params("wirefit") == {"neurons": 32, "nn_lr": 0.002, "momentum": 0.9,
                                          "backprop_iters": 1, "wires": 8, "excitation": 128}
     assert default_params("raster") == {"state_raster": 10, "action_raster": 5, "lr": 0.3}
 
