@@ -18,9 +18,12 @@ Modes:
   falls through to epsilon-greedy, as if the supervisor had not acted. The learner learns from
   every executed action whichever source chose it (off-policy).
 
-In "epsilon" mode ``epsilon`` can fade: with ``decay_episodes`` > 0 it falls linearly from
-``epsilon`` in episode 0 to ``epsilon_min`` in episode ``decay_episodes`` and stays there
+In "epsilon" mode ``epsilon`` fades by default: with ``decay_episodes`` > 0 it falls linearly
+from ``epsilon`` in episode 0 to ``epsilon_min`` in episode ``decay_episodes`` and stays there
 (seeds 001/002's schedule 0.90, 0.84, ..., 0.06 is epsilon 0.9, epsilon_min 0.06, 14 episodes).
+The default, 0.5 to 0.05 over 20 episodes (``epsilon_min`` unset: a tenth of ``epsilon``), stops
+acting at random once the learner has had time to become sure; ``decay_episodes = 0`` keeps
+epsilon fixed (the seed's constant epsilon).
 
 A random action is Gaussian around the greedy action (``sigma`` per component, clipped to
 [-1, 1]), or uniform over [-1, 1]^d when ``sigma`` is 0. All randomness comes from the caller's
@@ -56,9 +59,9 @@ class ExploreConfig:
     """"epsilon", "adaptive" (wire spread, wire-fitting only) or "none"."""
     epsilon: float = 0.5
     """Probability of a random action in "epsilon" mode, in [0, 1] (in episode 0 if it decays)."""
-    epsilon_min: float = 0.05
-    """Where a decaying epsilon ends, in [0, epsilon]."""
-    decay_episodes: int = 0
+    epsilon_min: float | None = None
+    """Where a decaying epsilon ends, in [0, epsilon]; None: a tenth of ``epsilon``."""
+    decay_episodes: int = 20
     """Episodes over which epsilon falls linearly to ``epsilon_min``, >= 0; 0 keeps it fixed."""
     sigma: float = 0.2
     """Standard deviation of a random action around the greedy one, per component in action
@@ -75,7 +78,7 @@ class ExploreConfig:
         checks = [
             ("mode", self.mode in EXPLORE_MODES, f"one of {EXPLORE_MODES}"),
             ("epsilon", 0 <= self.epsilon <= 1, "in [0, 1]"),
-            ("epsilon_min", 0 <= self.epsilon_min <= 1 and (
+            ("epsilon_min", self.epsilon_min is None or 0 <= self.epsilon_min <= 1 and (
                 self.decay_episodes == 0 or self.epsilon_min <= self.epsilon),
              "in [0, epsilon] (it is where a decaying epsilon ends)"),
             ("decay_episodes", self.decay_episodes >= 0, "an integer >= 0"),
@@ -119,7 +122,8 @@ class Explorer:
         if cfg.decay_episodes == 0:
             return cfg.epsilon
         fraction = min(1.0, episode / cfg.decay_episodes)
-        return cfg.epsilon + fraction * (cfg.epsilon_min - cfg.epsilon)
+        end = cfg.epsilon / 10 if cfg.epsilon_min is None else cfg.epsilon_min
+        return cfg.epsilon + fraction * (end - cfg.epsilon)
 
     def choose(
         self, policy: Policy, state: np.ndarray, rng: np.random.Generator, *, episode: int = 0
