@@ -282,11 +282,13 @@ class ViewFeed:
             return
         if slot.seq != self.encoded_seq:
             self._decision = self.encode(slot)
-            self.encoded_seq = slot.seq
         if shown is not None and shown.seq != self.encoded_frame_seq:
             self._picture = self.picture(shown)
-            self.encoded_frame_seq = shown.seq
         self._encoded = RawJSON(json.dumps({**self._decision, **self._picture}, allow_nan=False))
+        # only now: a reader of encoded_seq finds that encoding in the next snapshot
+        self.encoded_seq = slot.seq
+        if shown is not None:
+            self.encoded_frame_seq = shown.seq
         self.encodings += 1
 
     def encode(self, slot: _Slot) -> dict[str, Any]:
