@@ -97,9 +97,22 @@ def test_snapshots_are_frozen_and_checkpoints_round_trip(tmp_path):
     assert np.array_equal(back.w_s, learner.w_s) and np.array_equal(back.w_a, learner.w_a)
 
 
-def test_only_scalar_actions_and_sane_constants():
-    with pytest.raises(ConfigError, match="scalar action"):
-        make_learner("rbf", state_dim=2, action_dim=2)
+def test_a_vector_action_is_learned_per_component():
+    learner = make_learner("rbf", state_dim=2, action_dim=2)
+    assert learner.snapshot().greedy(np.zeros(2)) == pytest.approx([0.0, 0.0])
+    learner.learn(Experience(np.zeros(2), np.array([0.6, -0.2]), 1.0, np.zeros(2)))
+    assert learner.w_a.shape == (1, 2) and learner.w_a[0] == pytest.approx([0.8, 0.4])
+    # (0.7, 0.3) in [0, 1]: y = exp(-(0.01 + 0.01) / 0.16) > 0.1; pushed to the opposite (0.3, 0.7)
+    learner.learn(Experience(np.zeros(2), np.array([0.4, -0.4]), -1.0, np.zeros(2)))
+    assert learner.units == 1
+    assert learner.w_a[0] == pytest.approx([0.8 + 0.2 * (0.3 - 0.8), 0.4 + 0.2 * (0.7 - 0.4)])
+    p = learner.snapshot()
+    assert p.greedy(np.zeros(2)) == pytest.approx(2 * learner.w_a[0] - 1)
+    assert p.q_values(np.zeros(2), np.array([[0.4, -0.2], [-5.0, 5.0]])) == pytest.approx(
+        [learner.w_q[0]] * 2)  # the only unit matches any action
+
+
+def test_sane_constants():
     for field, value in (("sigma", 0.0), ("accept", 1.0), ("eta_q", 0.0), ("gamma", 1.5)):
         with pytest.raises(ConfigError, match=f"^{field}: expected"):
             RBFConfig(**{field: value})

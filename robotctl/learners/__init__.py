@@ -53,8 +53,8 @@ def make_learner(
     """A fresh learner of kind ``name`` (one of :data:`LEARNERS`).
 
     Args:
-        name: one of :data:`LEARNERS`: "wirefit", "raster", "rbf" (growing RBF, scalar
-            actions), "random", or "tabular", which needs a discrete task's ``action_mask``.
+        name: one of :data:`LEARNERS`: "wirefit", "raster", "rbf" (growing RBF),
+            "random", or "tabular", which needs a discrete task's ``action_mask``.
         state_dim: length of a state vector.
         action_dim: length of an action vector (components in [-1, 1]).
         config: the learner's config dataclass, or ``None`` for its tuned defaults ("random"

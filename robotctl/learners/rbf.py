@@ -1,9 +1,11 @@
 """Growing Gaussian RBF Q-learning (seed 000, ch. 5: the Khepera version).
 
-Each hidden unit ``i`` holds situation weights ``w_s[i]`` (a state), a Q weight ``w_q[i]`` and an
-action weight ``w_a[i]`` (a scalar action in [0, 1]; the env's action in [-1, 1] is
-``2 a - 1``). The network starts with no unit. With ``y_i(s, b, c) = exp(-(|s - w_s[i]|^2 +
-(b - c_i)^2) / sigma^2)``::
+Each hidden unit ``i`` holds situation weights ``w_s[i]`` (a state), a Q weight ``w_q[i]`` and
+action weights ``w_a[i]`` (the action in [0, 1]; the env's action in [-1, 1] is ``2 a - 1``): a
+scalar for the seed's Khepera steering, a vector of ``action_dim`` for its arm's joint
+displacements (ch. 4), where ``(b - c_i)^2`` sums over the components and ``1 - a`` is the
+opposite displacement. The network starts with no unit. With ``y_i(s, b, c) = exp(-(|s -
+w_s[i]|^2 + (b - c_i)^2) / sigma^2)``::
 
     select(s):     i* = argmax_i y_i with the Q part ((1 - w_q[i]) / 2)^2: "q = 1", the unit
                    most like s among those with the highest Q; act w_a[i*]
@@ -31,7 +33,7 @@ import numpy as np
 
 from robotctl.checkpoint import save_npz
 from robotctl.checks import finite, require
-from robotctl.errors import CheckpointError, ConfigError
+from robotctl.errors import CheckpointError
 from robotctl.learners.base import Experience, Learner, check_dims
 
 
@@ -65,9 +67,9 @@ class RBFConfig:
         require("max_units", self.max_units, self.max_units >= 1, "an integer >= 1")
 
 
-def _to_unit(action: float) -> float:
-    """Env action in [-1, 1] -> the network's [0, 1]."""
-    return (float(np.clip(action, -1.0, 1.0)) + 1.0) / 2.0
+def _to_unit(action: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """Env action in [-1, 1] -> the network's [0, 1], of a unit's action shape."""
+    return ((np.clip(np.asarray(action, float), -1.0, 1.0) + 1.0) / 2.0).reshape(shape)
 
 
 class RBFPolicy:
@@ -91,31 +93,36 @@ class RBFPolicy:
         return float(self.w_q[i]) if i >= 0 else 0.0
 
     def greedy(self, state: np.ndarray) -> np.ndarray:
-        """The selected unit's action in [-1, 1], shape (1,); 0 (straight on) with no unit."""
+        """The selected unit's action in [-1, 1], shape (action_dim,); 0 (straight on, no
+        displacement) with no unit."""
         i, _ = self.selected(state)
-        return np.array([2.0 * self.w_a[i] - 1.0 if i >= 0 else 0.0])
+        return np.atleast_1d(2.0 * self.w_a[i] - 1.0 if i >= 0
+                             else np.zeros(self.w_a.shape[1:]))
 
-    def matched(self, state: np.ndarray, action01: float) -> tuple[int, float]:
-        """``update``'s unit for (state, action in [0, 1]) and its activation."""
+    def matched(self, state: np.ndarray, action01: np.ndarray) -> tuple[int, float]:
+        """``update``'s unit for (state, action in [0, 1] of a unit's action shape) and its
+        activation."""
         if len(self.w_q) == 0:
             return -1, 0.0
         d = np.sum((self.w_s - np.asarray(state, float)) ** 2, axis=1)
-        y = np.exp(-(d + (action01 - self.w_a) ** 2) / self.sigma ** 2)
+        da = (action01 - self.w_a) ** 2
+        y = np.exp(-(d + da.reshape(len(da), -1).sum(axis=1)) / self.sigma ** 2)
         i = int(np.argmax(y))
         return i, float(y[i])
 
     def q_values(self, state: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """Q of the unit matching (state, a) for each row of ``actions`` (M, 1); 0 with none."""
-        return np.array([self._q(state, a[0]) for a in np.asarray(actions, float)])
+        """Q of the unit matching (state, a) for each row of ``actions`` (M, action_dim); 0
+        with none."""
+        return np.array([self._q(state, a) for a in np.asarray(actions, float)])
 
     def values(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """Q of the unit matching each pair of rows; (M,)."""
-        return np.array([self._q(s, a[0]) for s, a in zip(np.asarray(states, float),
-                                                          np.asarray(actions, float),
-                                                          strict=True)])
+        return np.array([self._q(s, a) for s, a in zip(np.asarray(states, float),
+                                                       np.asarray(actions, float),
+                                                       strict=True)])
 
-    def _q(self, state: np.ndarray, action: float) -> float:
-        i, _ = self.matched(state, _to_unit(action))
+    def _q(self, state: np.ndarray, action: np.ndarray) -> float:
+        i, _ = self.matched(state, _to_unit(action, self.w_a.shape[1:]))
         return float(self.w_q[i]) if i >= 0 else 0.0
 
 
@@ -124,7 +131,8 @@ class RBFLearner(Learner):
 
     Args:
         state_dim: length of a state vector.
-        action_dim: must be 1 (the seed's scalar steering action).
+        action_dim: length of the action: 1 (the seed's steering, ``w_a`` of shape (n,)) or
+            more (its arm's joint displacements, ``w_a`` of shape (n, action_dim)).
         config: constants; ``None`` uses the seed's.
         seed: kept for the common signature (the learner draws nothing at random).
     """
@@ -134,14 +142,12 @@ class RBFLearner(Learner):
     def __init__(self, state_dim: int, action_dim: int, config: RBFConfig | None = None,
                  seed: int = 0) -> None:
         check_dims("rbf", state_dim, action_dim)
-        if action_dim != 1:
-            raise ConfigError(f"rbf: the network learns a scalar action, the task's has "
-                              f"{action_dim} components")
         self.config = config if config is not None else RBFConfig()
         self.state_dim, self.action_dim, self.seed = state_dim, action_dim, seed
+        self._action_shape = () if action_dim == 1 else (action_dim,)
         self.w_s = np.zeros((0, state_dim))
         self.w_q = np.zeros(0)
-        self.w_a = np.zeros(0)
+        self.w_a = np.zeros((0, *self._action_shape))
 
     @property
     def units(self) -> int:
@@ -154,7 +160,7 @@ class RBFLearner(Learner):
         """The update rule on one transition (see the module docstring)."""
         cfg = self.config
         s = np.asarray(experience.state, float)
-        a = _to_unit(np.asarray(experience.action, float)[0])
+        a = _to_unit(experience.action, self._action_shape)
         r = float(experience.reward)
         policy = self._policy()
         q = 0.0 if experience.done else policy.q_max(experience.next_state)
@@ -162,7 +168,7 @@ class RBFLearner(Learner):
         if i < 0 or (y <= cfg.accept and self.units < cfg.max_units):
             self.w_s = np.vstack([self.w_s, s])
             self.w_q = np.append(self.w_q, r)
-            self.w_a = np.append(self.w_a, a)
+            self.w_a = np.concatenate([self.w_a, [a]])
             return
         self.w_q[i] += cfg.eta_q * (r + cfg.gamma * q - self.w_q[i])
         self.w_s[i] += cfg.eta_s * (s - self.w_s[i])
@@ -192,9 +198,10 @@ class RBFLearner(Learner):
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"{where}: bad rbf checkpoint ({e!r})") from e
         n = len(w_q)
-        if w_s.shape != (n, learner.state_dim) or w_a.shape != (n,):
+        if w_s.shape != (n, learner.state_dim) or w_a.shape != (n, *learner._action_shape):
             raise CheckpointError(f"{where}: unit arrays of shapes {w_s.shape}, {w_q.shape}, "
-                                  f"{w_a.shape} do not match a {learner.state_dim}-d state")
+                                  f"{w_a.shape} do not match a {learner.state_dim}-d state and "
+                                  f"{learner.action_dim}-d action")
         learner.w_s, learner.w_q, learner.w_a = w_s.astype(float), w_q.astype(float), \
             w_a.astype(float)
         return learner
