@@ -174,3 +174,35 @@ def upa_trajectories(trajectories: Mapping[str, dict], path: Path, *, title: str
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def arm_curves(result: dict, path: Path, *, title: str = "") -> None:
+    """``robotctl experiment arm-bounds``'s training indicators per move (the seed's Figs. 4.3
+    and 4.4): overbounds per iteration, the average distance to the nearest limit (rad), the
+    sum of reinforcements and the hidden units; the test's and the baseline's overbounds in
+    the legend of the first."""
+    plt = _pyplot()
+    curves = result["curves"]
+    it = np.arange(1, len(curves["overbound"]) + 1)
+    rewards = np.array([0.0 if r is None else r for r in curves["reward"]])
+    fig, axes = plt.subplots(4, 1, figsize=(7, 8), sharex=True)
+    test, base = result["test"], result["baseline"]
+    axes[0].plot(it, np.cumsum(curves["overbound"]) / it,
+                 label=f"greedy test: {test['overbounds']} in {test['moves']} moves; "
+                       f"{base['policy']}: {base['overbounds']}")
+    axes[0].set_ylabel("#overbounds / it.")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(it, np.cumsum(curves["distance"]) / it)
+    axes[1].set_ylabel("average distance\nto the nearest limit (rad)")
+    axes[2].plot(it, np.cumsum(rewards))
+    axes[2].set_ylabel("sum of\nreinforcements")
+    axes[3].plot(it, curves["units"])
+    axes[3].set_ylabel("hidden units")
+    axes[3].set_xlabel("iteration (move)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    if title:
+        axes[0].set_title(title)
+    fig.subplots_adjust(left=0.14, right=0.97, top=0.95, bottom=0.07, hspace=0.12)
+    fig.savefig(path, dpi=100)  # fixed margins: tight_layout would double the drawing time
+    plt.close(fig)

@@ -7,35 +7,19 @@ import numpy as np
 import pytest
 
 from robotctl.errors import ConfigError
+from robotctl.reward.arm_bounds import ARM_RF, analytic_parameters
 from robotctl.reward.expression import EstimatorSpec, RewardConfig, compile_reward
-from robotctl.reward.tuning import UPA, UPAConfig, analytic_threshold, uniform_line
+from robotctl.reward.tuning import UPA, UPAConfig, analytic_threshold
 from sim_backend.arm import PlanarArm
-
-ARM_RF = RewardConfig(
-    positive="bound > theta_plus", negative="bound < theta_minus",
-    estimators={"bound": EstimatorSpec("bounds", kind="minimum")},
-    parameters={"theta_plus": 0.0, "theta_minus": 0.0},
-)
-
-
-def arm_thresholds(a: float, p_plus: float, p_minus: float, steps: int = 1000):
-    """The seed's arm case: in the hot region the distance to the nearest limit is uniform over
-    [0, a]; c+ = bound > theta+ (direction -1), c- = bound < theta- (direction +1)."""
-    f = compile_reward(ARM_RF)
-    theta_plus = analytic_threshold(*uniform_line(0.0, a, f.direction("theta_plus"), steps),
-                                    p_plus, steps)
-    theta_minus = analytic_threshold(*uniform_line(0.0, a, f.direction("theta_minus"), steps),
-                                     p_minus, steps)
-    return theta_plus, theta_minus
 
 
 def test_analytic_gives_the_seeds_arm_parameters():
-    theta_plus, theta_minus = arm_thresholds(0.3, 1 / 3, 1 / 3)
+    theta_plus, theta_minus = analytic_parameters(0.3, 1 / 3, 1 / 3)
     assert theta_plus == pytest.approx(0.2) and theta_minus == pytest.approx(0.1)
 
 
 def test_analytic_parameters_give_the_target_proportions_under_random_exploration():
-    theta_plus, theta_minus = arm_thresholds(0.3, 1 / 3, 1 / 3)
+    theta_plus, theta_minus = analytic_parameters(0.3, 1 / 3, 1 / 3)
     f = compile_reward(ARM_RF)
     f.set(theta_plus=theta_plus, theta_minus=theta_minus)
     arm, rng, rewards = PlanarArm(), np.random.default_rng(0), []

@@ -3,7 +3,9 @@
 * ``corridor``: seeds 001/002's alpha study with a supervisor (:mod:`robotctl.experiment`);
 * ``wall-following``, ``obstacle-avoidance``: seed 000's Khepera comparisons
   (:mod:`robotctl.reward.experiments`): a JSON table and a PNG of the Dynamic-UPA observers and
-  theta over time (the first run of each variant that has them).
+  theta over time (the first run of each variant that has them);
+* ``arm-bounds``: seed 000's arm learning to keep off its joint limits with the analytic RF
+  parameters (:mod:`robotctl.reward.arm_bounds`): a JSON and a PNG of the training indicators.
 """
 
 from __future__ import annotations
@@ -21,16 +23,19 @@ from robotctl.commands import check_out
 from robotctl.config import load_config
 from robotctl.errors import ConfigError
 from robotctl.experiment import make_supervisor, study
-from robotctl.plots import upa_trajectories
+from robotctl.plots import arm_curves, upa_trajectories
+from robotctl.reward.arm_bounds import arm_bounds
 from robotctl.reward.experiments import obstacle_avoidance, wall_following
 
 HELP = ("reproduce the seeds' experiments in the simulator: the supervised corridor study "
-        "(corridor), or seed 000's Khepera comparisons (wall-following, obstacle-avoidance)")
+        "(corridor), seed 000's Khepera comparisons (wall-following, obstacle-avoidance) or its "
+        "arm's bound avoidance (arm-bounds)")
 EXAMPLE = ("robotctl experiment corridor --alphas 0.1,0.5,0.9 --trials 5 --episodes 15 "
            "--p-supervisor 0.5 --json corridor.json")
 WALL_EXAMPLE = "robotctl experiment wall-following --runs 10 --seed 0 --json wall.json"
 OBSTACLE_EXAMPLE = ("robotctl experiment obstacle-avoidance --runs 10 --seed 0 "
                     "--json obstacle.json")
+ARM_EXAMPLE = "robotctl experiment arm-bounds --seed 0 --json arm.json"
 EXPERIMENTS = {"wall-following": wall_following, "obstacle-avoidance": obstacle_avoidance}
 """seed 000's Khepera experiments by subcommand name (``corridor`` is :func:`study`)."""
 
@@ -52,9 +57,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "with a supervisor for several learning rates, and the\nsupervisor-only baseline, in "
         "the simulated corridor; 'wall-following' compares plain\nQ-learning with Dynamic-UPA "
         "and 'obstacle-avoidance' the integral with the maximum\nestimator on the simulated "
-        "Khepera. See 'robotctl experiment corridor --help' etc."
+        "Khepera; 'arm-bounds' trains a two-joint arm to keep off its\njoint limits. See "
+        "'robotctl experiment corridor --help' etc."
     )
-    p.epilog = f"examples:\n  {EXAMPLE}\n  {WALL_EXAMPLE}\n  {OBSTACLE_EXAMPLE}"
+    p.epilog = (f"examples:\n  {EXAMPLE}\n  {WALL_EXAMPLE}\n  {OBSTACLE_EXAMPLE}\n"
+                f"  {ARM_EXAMPLE}")
     sub = p.add_subparsers(dest="study", required=True, metavar="EXPERIMENT")
     c = sub.add_parser(
         "corridor",
@@ -111,6 +118,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         k.add_argument("--out", type=Path, default=None,
                        help="folder to keep every run's run directory in (default: none kept)")
         k.set_defaults(_experiment=_khepera)
+    m = sub.add_parser(
+        "arm-bounds",
+        help="seed 000's arm: learning to keep off the joint limits with the analytic RF",
+        description=(
+            "Seed 000's bound-avoidance experiment (sec. 4.3) on a simulated two-joint arm:\n"
+            "the RF's parameters by the analytic method (hot region a = 0.3 rad, p+ = p- =\n"
+            "1/3: theta- = 0.1, theta+ = 0.2 rad), the growing RBF Q-learner trained with\n"
+            "them (exploration noise falling linearly to none), then a greedy test against\n"
+            "random actions from the same starts: overbounds (moves stopped at a joint limit)\n"
+            "and the share of moves ending in the hot region. Writes a JSON and a PNG of the\n"
+            "training indicators (overbounds per iteration, average distance to the limits,\n"
+            "sum of reinforcements, hidden units)."
+        ),
+        epilog=f"example: {ARM_EXAMPLE}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    m.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    m.add_argument("--moves", type=int, default=2000,
+                   help="training moves, in trials of 100 from random starts (default 2000)")
+    m.add_argument("--test-moves", type=int, default=1000,
+                   help="greedy test moves, and as many random ones (default 1000)")
+    m.add_argument("--json", type=Path, required=True, metavar="FILE", help="results file")
+    m.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="PNG of the training indicators (default: the JSON's name with .png)")
+    m.set_defaults(_experiment=_arm)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -194,4 +226,28 @@ def _khepera(args: argparse.Namespace) -> int:
                for k, v in result.items() if isinstance(v, dict)}
     print(f"{args.study}: {summary}; {result['wall_s']} s; wrote {args.json}"
           + (f", {plot}" if firsts else ""), file=sys.stderr)
+    return 0
+
+
+def _arm(args: argparse.Namespace) -> int:
+    plot = args.plot or args.json.with_suffix(".png")
+    check_out(args.json, [], "--json")
+    check_out(plot, [args.json], "--plot")
+    for flag, value, low in (("--seed", args.seed, 0), ("--moves", args.moves, 1),
+                             ("--test-moves", args.test_moves, 1)):
+        if value < low:
+            raise ConfigError(f"{flag}: expected an integer >= {low}, got {value}")
+    t0 = time.monotonic()
+    result = arm_bounds(seed=args.seed, moves=args.moves, test_moves=args.test_moves)
+    result["wall_s"] = round(time.monotonic() - t0, 1)
+    write_json(args.json, result)
+    arm_curves(result, plot, title=f"arm bound avoidance, seed {args.seed} (theta+ = "
+                                   f"{result['theta_plus']:.2f}, theta- = "
+                                   f"{result['theta_minus']:.2f} rad)")
+    test, base, train = result["test"], result["baseline"], result["training"]
+    print(f"arm-bounds seed {args.seed}: greedy test {test['overbounds']} overbounds in "
+          f"{test['moves']} moves ({test['hot_region_fraction']:.1%} in the hot region), "
+          f"random {base['overbounds']} ({base['hot_region_fraction']:.1%}); training "
+          f"{train['overbounds']} in {train['moves']}, {train['units']} units; "
+          f"{result['wall_s']} s; wrote {args.json}, {plot}", file=sys.stderr)
     return 0
