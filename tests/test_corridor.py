@@ -225,13 +225,16 @@ def test_experiment_command_rejects_bad_options_in_one_line(tmp_path, capsys, ar
 @pytest.mark.parametrize(("argv", "says"), [
     (["experiment"], ["corridor", "wall-following", "obstacle-avoidance", "examples:",
                       "robotctl experiment corridor --alphas", "robotctl experiment wall-following",
-                      "robotctl experiment obstacle-avoidance"]),
+                      "robotctl experiment obstacle-avoidance", "arm-bounds",
+                      "robotctl experiment arm-bounds"]),
     (["experiment", "corridor"], ["tabular Q with a supervisor", "--p-supervisor",
                                   "example: robotctl experiment corridor "]),
     (["experiment", "wall-following"], ["Dynamic-UPA", "--runs",
                                         "example: robotctl experiment wall-following "]),
     (["experiment", "obstacle-avoidance"], ["maximum IR estimator", "--runs",
                                             "example: robotctl experiment obstacle-avoidance "]),
+    (["experiment", "arm-bounds"], ["analytic method", "overbounds", "--test-moves",
+                                    "example: robotctl experiment arm-bounds "]),
 ])
 def test_experiment_help_says_what_each_study_does_with_an_example(capsys, argv, says):
     with pytest.raises(SystemExit) as e:

@@ -39,7 +39,8 @@ ARM_RF = RewardConfig(
     estimators={"bound": EstimatorSpec("bounds", kind="minimum")},
     parameters={"theta_plus": 0.2, "theta_minus": 0.1},
 )
-"""The arm's RF over the sensor ``bounds`` (:meth:`PlanarArm.bound_distances`, rad)."""
+"""The arm's RF over the sensor ``bounds`` (:meth:`PlanarArm.bound_distances`, rad); its
+parameters are the seed's values, which :func:`arm_bounds` recomputes analytically."""
 ARM_RBF = RBFConfig(eta_a=0.1, eta_s=0.01, eta_q=0.3, sigma=0.5, gamma=0.5)
 """The arm chapter's constants (eta = 0.01 is the situation rate; accept is not given there)."""
 HOT_REGION = 0.3
