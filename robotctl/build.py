@@ -39,6 +39,7 @@ from robotctl.explore import ExploreConfig, make_explorer
 from robotctl.learners import Learner, load_checkpoint, make_learner
 from robotctl.learning import LearnerThread
 from robotctl.loop import Controller, EpisodeResult, StepRecord
+from robotctl.reflexes import Reflexes
 from robotctl.reward.dynamic import DynamicUPA
 from robotctl.store import RunDirectory, RunStore
 from robotctl.tasks import CentreTask, CorridorTask, ObstacleTask, Task, WallTask
@@ -401,10 +402,19 @@ def build(
         controller = Controller(env=env, learner=thread,
                                 explorer=make_explorer(explore, learner=spec.learner,
                                                        task=task),
-                                seed=spec.seed, hooks=hooks)
+                                seed=spec.seed, hooks=hooks,
+                                reflexes=_reflexes(config, task))
         return Run(config, env, learner, thread, controller, directory, store, results=results,
                    previous=previous, evaluated=evaluated, dynamic=dynamic,
                    _stack=stack.pop_all())
+
+
+def _reflexes(config: RunConfig, task: Task) -> Reflexes | None:
+    """The RBF learner's learning reflexes, when it has them on and the task can steer."""
+    rbf = config.rbf
+    if config.run.learner != "rbf" or not rbf.reflexes or not isinstance(task, SteeringTask):
+        return None
+    return Reflexes(no_signal=rbf.no_signal, bump=rbf.bump, action=task.reflex_action())
 
 
 def latest_checkpoint(directory: Path) -> tuple[Path | None, int]:

@@ -229,6 +229,17 @@ class RobotEnv:
         info = self._info(obs, {"act": acted, **timings}, sensed_at)
         return obs.state, obs.reward, obs.terminal, truncated, info
 
+    def undo(self) -> np.ndarray:
+        """Undo the last action's forward move (the task's ``undo``), stop, settle and sense
+        again; returns the new state. Not a step: nothing is counted or rewarded (the learning
+        reflex of :mod:`robotctl.reflexes`)."""
+        try:
+            self.task.undo(self.motion)
+        finally:
+            self._halt()
+        obs, _, _ = self._sense()
+        return obs.state
+
     def close(self) -> None:
         """Stop the robot and release the driver and camera; safe to call twice."""
         try:

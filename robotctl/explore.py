@@ -47,8 +47,9 @@ if TYPE_CHECKING:
     from robotctl.tasks.base import Task
 
 EXPLORE_MODES = ("epsilon", "adaptive", "none", "supervised")
-SOURCES = ("greedy", "random", "supervisor", "person")
-"""What chose an action ("person": a person at ``robotctl teleop --learn``)."""
+SOURCES = ("greedy", "random", "supervisor", "person", "reflex")
+"""What chose an action ("person": a person at ``robotctl teleop --learn``; "reflex": a
+learning reflex, :mod:`robotctl.reflexes`)."""
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,10 @@ profiler and the run store all listen through these hooks.
 :meth:`Controller.run` with ``evaluation=True`` runs greedy evaluation episodes: the current
 policy's greedy action, no exploration, nothing offered to the learner, starts from the
 evaluation stream; their step records say ``evaluation=True`` (the run store leaves them out).
+Given :class:`~robotctl.reflexes.Reflexes`, training steps (never evaluation ones) use them: no
+signal -> the reflex action instead of the explorer's (source "reflex"); a move that ended in
+contact -> its forward step undone (:meth:`~robotctl.env.RobotEnv.undo`) once the experience
+is offered and the hooks have seen it, the next action chosen from the reading after the undo.
 
 Safety: every way out of :meth:`Controller.run` (normal end, exception, Ctrl-C, SIGTERM turned
 into KeyboardInterrupt by the CLI, a lost link) passes through a ``finally`` that stops the
@@ -30,6 +34,7 @@ from robotctl.errors import DriverError
 from robotctl.explore import Explorer, Review, Reviewed
 from robotctl.learners.base import Experience, Policy
 from robotctl.learning import LearnerThread
+from robotctl.reflexes import Reflexes
 
 log = logging.getLogger(__name__)
 
@@ -119,6 +124,8 @@ class Controller:
         hooks: called after every step with its :class:`StepRecord`.
         review: a person who sees every chosen action before the robot carries it out (may
             replace or veto it, or add a reward); None: nobody.
+        reflexes: the learning reflexes for training steps (the env's task must be a steering
+            task); None: none.
     """
 
     def __init__(
@@ -130,8 +137,10 @@ class Controller:
         seed: int,
         hooks: Sequence[StepHook] = (),
         review: Review | None = None,
+        reflexes: Reflexes | None = None,
     ) -> None:
         self.env, self.learner, self.explorer, self.review = env, learner, explorer, review
+        self.reflexes = reflexes
         self.seed = seed
         self.hooks = list(hooks)
         self.steps = 0
@@ -150,9 +159,14 @@ class Controller:
         while not done:
             t0 = time.perf_counter()
             policy = self.learner.current()
+            reflexes = None if evaluation else self.reflexes
+            reflex = reflexes.no_signal_action(state) if reflexes is not None else None
             if evaluation:
                 action, p, explored = np.asarray(policy.greedy(state), float), 0.0, False
                 source, reviewed = "greedy", Reviewed(action, "greedy")
+            elif reflex is not None:
+                action, p, explored, source = reflex, 0.0, False, "reflex"
+                reviewed = Reviewed(action, source)
             else:
                 choice = self.explorer.choose(policy, state, rng, episode=index)
                 reviewed = (Reviewed(choice.action, choice.source) if self.review is None else
@@ -177,6 +191,8 @@ class Controller:
                 tally.outcome = info["outcome"]
             done = terminated or truncated
             state = nxt
+            if reflexes is not None and not done and reflexes.bumped(nxt):
+                state = self.env.undo()
         self._tally = None
         return tally.result(tally.outcome)
 

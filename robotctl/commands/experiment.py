@@ -110,6 +110,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                        help="PNG of observers and theta (default: the JSON's name with .png)")
         k.add_argument("--out", type=Path, default=None,
                        help="folder to keep every run's run directory in (default: none kept)")
+        k.add_argument("--reflexes", action="store_true",
+                       help="train with the RBF learner's two learning reflexes (default off)")
         k.set_defaults(_experiment=_khepera)
 
 
@@ -177,7 +179,7 @@ def _khepera(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     result = EXPERIMENTS[args.study](runs=args.runs, seed=args.seed, episodes=args.episodes,
-                                     out=args.out,
+                                     out=args.out, reflexes=args.reflexes,
                                      progress=lambda line: print(line, file=sys.stderr,
                                                                  flush=True))
     result["wall_s"] = round(time.monotonic() - t0, 1)

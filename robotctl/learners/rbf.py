@@ -54,6 +54,15 @@ class RBFConfig:
     """Discount factor, in [0, 1]."""
     max_units: int = 5000
     """Units the network may grow to, >= 1 (past it the nearest unit is updated anyway)."""
+    reflexes: bool = False
+    """Drive with the seed's two learning reflexes (:mod:`robotctl.reflexes`; steering tasks
+    only, training episodes only). Off by default: here they raised the collisions in
+    training and in the greedy test (README, "Reward-function design")."""
+    no_signal: float = 0.05
+    """Reflex 1: "no sensor signal" is every normalised IR reading at most this, in [0, 1)
+    (the simulated ring reads 0.02 +- 0.008 with nothing in range)."""
+    bump: float = 0.98
+    """Reflex 2: "a collision" is a normalised IR reading at least this, in (0, 1]."""
 
     def __post_init__(self) -> None:
         require("eta_a", self.eta_a, 0 < self.eta_a <= 1, "in (0, 1]")
@@ -63,6 +72,8 @@ class RBFConfig:
         require("accept", self.accept, 0 < self.accept < 1, "in (0, 1)")
         require("gamma", self.gamma, 0 <= self.gamma <= 1, "in [0, 1]")
         require("max_units", self.max_units, self.max_units >= 1, "an integer >= 1")
+        require("no_signal", self.no_signal, 0 <= self.no_signal < 1, "in [0, 1)")
+        require("bump", self.bump, self.no_signal < self.bump <= 1, "in (no_signal, 1]")
 
 
 def _to_unit(action: float) -> float:

@@ -24,6 +24,7 @@ import numpy as np
 from robotctl.build import build
 from robotctl.config import RunConfig, RunSpec
 from robotctl.explore import ExploreConfig
+from robotctl.learners.rbf import RBFConfig
 from robotctl.loop import StepRecord
 from robotctl.reward.tuning import UPAConfig
 from robotctl.tasks.obstacle import INTEGRAL_RF, MAXIMUM_RF, ObstacleConfig
@@ -74,24 +75,28 @@ def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None
             "parameters": parameters, "dynamic_upa": dynamic}
 
 
-def _config(task: str, seed: int, episodes: int, test_moves: int, steps: int,
+def _config(task: str, seed: int, episodes: int, test_moves: int, steps: int, reflexes: bool,
             **tables) -> RunConfig:
     spec = RunSpec(task=task, learner="rbf", episodes=episodes, seed=seed,
                    eval_episodes=max(1, round(test_moves / steps)))
-    return RunConfig(run=spec, explore=_explore(episodes), **tables)
+    return RunConfig(run=spec, explore=_explore(episodes), rbf=RBFConfig(reflexes=reflexes),
+                     **tables)
 
 
 def obstacle_avoidance(*, runs: int, seed: int, episodes: int, test_moves: int = 1000,
                        steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
+                       reflexes: bool = False,
                        progress: Callable[[str], None] = lambda line: None) -> dict:
     """``{"integral": {...}, "maximum": {...}}``, each with ``test_collisions`` per run and
-    ``details``: every run's test and training indicators and Dynamic-UPA trajectory."""
+    ``details``: every run's test and training indicators and Dynamic-UPA trajectory
+    (``reflexes``: train with the RBF learner's learning reflexes)."""
     results = {}
     variants = {"integral": (INTEGRAL_RF, 0.5, 0.1), "maximum": (MAXIMUM_RF, 0.6, 0.1)}
     for name, (rf, p_plus, p_minus) in variants.items():
         rows = []
         for k in range(runs):
             config = _config("obstacle", seed + k, episodes, test_moves, steps_per_episode,
+                             reflexes,
                              obstacle=ObstacleConfig(steps_per_episode=steps_per_episode,
                                                      reward=rf),
                              upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=True))
@@ -109,14 +114,15 @@ def obstacle_avoidance(*, runs: int, seed: int, episodes: int, test_moves: int =
 
 def wall_following(*, runs: int, seed: int, episodes: int, test_moves: int = 400,
                    steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
+                   reflexes: bool = False,
                    progress: Callable[[str], None] = lambda line: None) -> dict:
     """``{"plain": {"runs", "acceptable"}, "dynamic_upa": {"runs", "acceptable"}}`` with every
-    run's test figures."""
+    run's test figures (``reflexes``: train with the RBF learner's learning reflexes)."""
     results = {}
     for name, dynamic in (("plain", False), ("dynamic_upa", True)):
         rows = []
         for k in range(runs):
-            config = _config("wall", seed + k, episodes, test_moves, steps_per_episode,
+            config = _config("wall", seed + k, episodes, test_moves, steps_per_episode, reflexes,
                              wall=WallConfig(steps_per_episode=steps_per_episode),
                              upa=UPAConfig(p_plus=0.4, p_minus=0.2, dynamic=dynamic))
             s6: list[float] = []

@@ -52,6 +52,9 @@ class SteeringTask(Task):
     action_dim = 1
     state_bounds = (0.0, 1.0)
     uses_camera = False
+    reflex_turn_rad = 0.0
+    """The learning reflex's turn when nothing is in sight, rad (positive: to the left), before
+    the usual forward move (:mod:`robotctl.reflexes`)."""
 
     def __init__(self, config) -> None:
         self.config = config
@@ -89,6 +92,15 @@ class SteeringTask(Task):
             side = math.copysign(c.speed, turn)
             motion.drive(-side, side, abs(turn) * c.wheel_base_m / 2 / v)
         motion.drive(c.speed, c.speed, c.forward_m / v)
+
+    def reflex_action(self) -> np.ndarray:
+        """The action of :attr:`reflex_turn_rad`, shape (1,), in [-1, 1]."""
+        return np.array([float(np.clip(self.reflex_turn_rad / self.config.max_turn_rad, -1, 1))])
+
+    def undo(self, motion: Motion) -> None:
+        """Drive the last forward move back (``forward_m`` in reverse; the turn stays)."""
+        c = self.config
+        motion.drive(-c.speed, -c.speed, c.forward_m / (c.speed * c.max_speed_mps))
 
     def observe(self, detections: Detections, sensors: Sensors | None) -> Observation:
         proximity = sensors.proximity if sensors is not None else ()

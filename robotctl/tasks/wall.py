@@ -10,6 +10,9 @@ with the *penalty* taking priority when both hold (the seed does not say which w
 reward priority, a robot far from every wall, whose right sensor reads a steady nothing, would
 be rewarded for it.
 
+The learning reflex for "nothing in sight" turns 20 deg clockwise before the forward move (the
+seed's; obstacle avoidance goes straight on).
+
 Episodes start on one of the arena's start marks (the simulated course's are 15 mm from a wall,
 facing along it with the wall on the right), chosen at random.
 """
@@ -55,6 +58,7 @@ class WallTask(SteeringTask):
     """Right-wall following; see the module docstring."""
 
     name = "wall"
+    reflex_turn_rad = -math.radians(20)
 
     def start(self, rng: np.random.Generator) -> Start:
         k = int(rng.integers(START_MARKS))
