@@ -443,8 +443,9 @@ def latest_checkpoint(directory: Path) -> tuple[Path | None, int]:
 
 def evaluation_summary(results: list[EpisodeResult], planned: int) -> dict | None:
     """summary.json's ``evaluation``: ``{"episodes", "final_distance", "mean_final_distance",
-    "outcomes"}`` once all ``planned`` evaluation episodes ran, else None; the mean ignores
-    episodes without a distance (null if none has one)."""
+    "returns", "mean_return", "outcomes"}`` once all ``planned`` evaluation episodes ran, else
+    None; the distance's mean ignores episodes without one (null if none has one: a task
+    without a distance, whose figure is the return, the sum of its rewards)."""
     if planned == 0 or len(results) < planned:
         return None
     finals = [e.final_distance for e in results]
@@ -453,6 +454,8 @@ def evaluation_summary(results: list[EpisodeResult], planned: int) -> dict | Non
         "episodes": len(results),
         "final_distance": [d if math.isfinite(d) else None for d in finals],
         "mean_final_distance": sum(measured) / len(measured) if measured else None,
+        "returns": [e.return_ for e in results],
+        "mean_return": sum(e.return_ for e in results) / len(results),
         "outcomes": [e.outcome for e in results],
     }
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from robotctl.learners.base import Policy
+from robotctl.reward.params import RF_TASKS
 
 
 def _pyplot():
@@ -24,36 +25,50 @@ def _or_nan(value: float | None) -> float:
     return math.nan if value is None else float(value)
 
 
-def learning_curve(summaries: Mapping[str, dict], path: Path, *, title: str = "") -> None:
-    """Final distance per episode (top) and exploration probability (bottom), one line per run.
+def headline(summaries: Mapping[str, dict]) -> str:
+    """The figure per episode of these runs' task: ``"return"`` if every run's is an RF task
+    (:data:`~robotctl.reward.params.RF_TASKS`: no distance to a goal), else
+    ``"final_distance"``."""
+    tasks = {s.get("task") for s in summaries.values()}
+    return "return" if tasks and tasks <= set(RF_TASKS) else "final_distance"
 
-    Each summary holds ``episodes``, dicts with ``index`` and ``final_distance``, and
-    ``explore_p`` if known; a null (None) or NaN value is a gap in its line. A summary's greedy
-    ``evaluation`` (if any) is drawn right of its last episode: each evaluation episode's final
-    distance as a dot, their mean as a bar.
+
+def learning_curve(summaries: Mapping[str, dict], path: Path, *, title: str = "") -> None:
+    """Final distance per episode (top) and exploration probability (bottom), one line per run;
+    the return per episode instead for tasks without a distance (:func:`headline`).
+
+    Each summary holds ``episodes``, dicts with ``index``, ``final_distance`` and ``return``,
+    and ``explore_p`` if known; a null (None) or NaN value is a gap in its line. A summary's
+    greedy ``evaluation`` (if any) is drawn right of its last episode: each evaluation
+    episode's figure as a dot, their mean as a bar.
     """
     plt = _pyplot()
+    figure = headline(summaries)
+    listed, mean = (("final_distance", "mean_final_distance") if figure == "final_distance"
+                    else ("returns", "mean_return"))
     fig, (top, bottom) = plt.subplots(
         2, 1, sharex=True, figsize=(7, 5.5), gridspec_kw={"height_ratios": [3, 1.3]}
     )
     for label, summary in summaries.items():
         episodes = summary["episodes"]
         x = [e["index"] + 1 for e in episodes]
-        (line,) = top.plot(x, [_or_nan(e["final_distance"]) for e in episodes], marker="o",
+        (line,) = top.plot(x, [_or_nan(e[figure]) for e in episodes], marker="o",
                            ms=3, label=label)
         evaluation = summary.get("evaluation")
-        if evaluation and evaluation["mean_final_distance"] is not None:
+        if evaluation and evaluation.get(mean) is not None:
             at = (x[-1] if x else 0) + 2
-            finals = [_or_nan(d) for d in evaluation["final_distance"]]
-            top.scatter(np.full(len(finals), at), finals, s=10, color=line.get_color(),
+            values = [_or_nan(d) for d in evaluation[listed]]
+            top.scatter(np.full(len(values), at), values, s=10, color=line.get_color(),
                         alpha=0.5)
-            top.hlines(evaluation["mean_final_distance"], at - 0.8, at + 0.8,
-                       color=line.get_color(), lw=2.5,
-                       label=f"{label}, greedy: mean {evaluation['mean_final_distance']:.4f} "
+            top.hlines(evaluation[mean], at - 0.8, at + 0.8, color=line.get_color(), lw=2.5,
+                       label=f"{label}, greedy: mean {evaluation[mean]:.4g} "
                              f"over {evaluation['episodes']}")
         bottom.plot(x, [_or_nan(e.get("explore_p")) for e in episodes], label=label)
-    top.set_ylabel("final distance (normalised)")
-    top.set_ylim(bottom=0)
+    if figure == "final_distance":
+        top.set_ylabel("final distance (normalised)")
+        top.set_ylim(bottom=0)
+    else:
+        top.set_ylabel("return (sum of rewards)")
     top.grid(alpha=0.3)
     top.legend()
     top.set_title(title)

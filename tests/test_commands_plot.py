@@ -6,6 +6,7 @@ import pytest
 
 from robotctl.cli import main
 from robotctl.learners import make_learner
+from robotctl.plots import headline, learning_curve
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -88,6 +89,23 @@ def test_plot_curve_copes_with_null_final_distances(tmp_path, capsys):
     assert f"wrote {out}" in capsys.readouterr().out
 
 
+def test_plot_curve_draws_an_rf_tasks_return(tmp_path, monkeypatch):
+    """The obstacle and wall tasks have no distance: their curve is the return per episode."""
+    drawn = {}
+    monkeypatch.setattr("robotctl.commands.plot.learning_curve",
+                        lambda summaries, out: drawn.update(summaries))
+    rf = {"task": "obstacle", "learner": "rbf", "seed": 0,
+          "episodes": [{"index": i, "final_distance": None, "return": r}
+                       for i, r in enumerate([12.0, 40.0])]}
+    assert main(["plot", "curve", str(write(tmp_path / "o.json", rf)),
+                 "--out", str(tmp_path / "o.png")]) == 0
+    assert headline(drawn) == "return"
+    assert headline({"c": summary(0.1)}) == "final_distance"
+    out = tmp_path / "real.png"
+    learning_curve({"rf": rf}, out)
+    assert out.read_bytes().startswith(PNG)
+
+
 @pytest.mark.parametrize(("content", "message"), [
     ({"a": 1}, "not a run summary: no 'task', 'learner', 'seed', 'episodes'"),
     ([1, 2], "not a run summary: expected a JSON object, got a list"),
@@ -100,6 +118,8 @@ def test_plot_curve_copes_with_null_final_distances(tmp_path, capsys):
     ({**summary(), "episodes": [3]}, "episode 0 is not an object"),
     (summary(0.1, "far"), "episode 1: 'final_distance' is not a number or null: 'far'"),
     (summary(None, None), "every final_distance is null"),
+    ({"task": "wall", "learner": "rbf", "seed": 0,
+      "episodes": [{"index": 0, "final_distance": None}]}, "episode 0: 'return' is not a number"),
 ])
 def test_plot_curve_refuses_what_is_not_a_summary(tmp_path, capsys, content, message):
     path = write(tmp_path / "s.json", content)

@@ -38,6 +38,10 @@ def test_evaluation_acts_greedily_learns_nothing_and_stays_out_of_the_store(tmp_
     ev = summary["evaluation"]
     assert ev["episodes"] == 3 and len(ev["final_distance"]) == 3
     assert ev["mean_final_distance"] == pytest.approx(np.mean(ev["final_distance"]))
+    evaluated_returns = [sum(r.experience.reward for r in evaluated if r.episode == e.index)
+                         for e in run.evaluation]
+    assert ev["returns"] == pytest.approx(evaluated_returns)
+    assert ev["mean_return"] == pytest.approx(np.mean(evaluated_returns))
     assert json.loads((tmp_path / "r" / "summary.json").read_text())["evaluation"] == ev
     with RunStore.open(tmp_path / "r" / "run.db") as store:
         assert store.counts()["experiences"] == training_steps

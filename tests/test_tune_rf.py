@@ -29,6 +29,11 @@ def test_upa_writes_the_result_and_sim_runs_with_it(tmp_path, capsys):
                  "--config", str(cfg), "--out", str(run)]) == 0
     summary = json.loads((run / "summary.json").read_text())
     assert summary["config"]["obstacle"]["reward"]["parameters"] == r["parameters"]
+    # an RF task has no distance: sim reports its return, the sum of its rewards
+    (episode,) = summary["episodes"]
+    assert episode["final_distance"] is None and episode["return"] == int(episode["return"])
+    assert (f"random: mean return over episodes 1-1: {episode['return']:.4f};"
+            in capsys.readouterr().out)
 
 
 def test_analytic_solves_a_linear_rf_and_measures_it(tmp_path):

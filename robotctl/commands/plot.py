@@ -12,7 +12,8 @@ import numpy as np
 from robotctl.commands import check_out
 from robotctl.errors import ConfigError
 from robotctl.learners import load_checkpoint
-from robotctl.plots import error_curves, learning_curve, value_surface
+from robotctl.plots import error_curves, headline, learning_curve, value_surface
+from robotctl.reward.params import RF_TASKS
 
 HELP = ("plot a learned Q surface over the 2-D action space (value), learning curves (curve) or "
         "parameter-test error curves (errors)")
@@ -35,8 +36,9 @@ def _state(text: str) -> np.ndarray:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
         f"{HELP}.\n\n'value' draws Q(state, action) of a learner checkpoint at one state; "
-        "'curve' draws the\nfinal distance and exploration probability per episode of runs "
-        "(their summary.json).\nSee 'robotctl plot value --help' and 'robotctl plot curve --help'."
+        "'curve' draws the\nfinal distance (or return) and exploration probability per episode "
+        "of runs\n(their summary.json).\n"
+        "See 'robotctl plot value --help' and 'robotctl plot curve --help'."
     )
     p.epilog = f"examples:\n  {EXAMPLE}\n  {CURVE_EXAMPLE}\n  {ERRORS_EXAMPLE}"
     sub = p.add_subparsers(dest="what", required=True, metavar="WHAT")
@@ -65,7 +67,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         description=(
             "Draw the final distance per episode (top) and the probability of an exploratory\n"
             "action (bottom) of one or more runs, one line per summary.json, as a PNG.\n"
-            "Episodes whose final distance is null (they started lost) are gaps."
+            "Episodes whose final distance is null (they started lost) are gaps. Runs of the\n"
+            "tasks without a distance (obstacle, wall) draw their return per episode instead,\n"
+            "the sum of their rewards."
         ),
         epilog=f"example: {CURVE_EXAMPLE}",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -97,7 +101,8 @@ def read_summary(path: Path) -> dict:
 
     A summary is ``{"task", "learner", "seed", "episodes": [{"index", "final_distance", ...}]}``
     with at least one episode; ``final_distance`` is a number or null (an episode that started
-    lost).
+    lost). An RF task's episodes (:data:`~robotctl.reward.params.RF_TASKS`) are drawn by their
+    ``return``, which must be a number.
 
     Raises:
         ConfigError: unreadable, not JSON, or not such a summary (the message names ``path`` and
@@ -129,6 +134,9 @@ def read_summary(path: Path) -> dict:
         if e["final_distance"] is not None and not _number(e["final_distance"]):
             raise ConfigError(f"{path}: episode {i}: 'final_distance' is not a number or null: "
                               f"{e['final_distance']!r}")
+        if data["task"] in RF_TASKS and not _number(e.get("return")):
+            raise ConfigError(f"{path}: episode {i}: 'return' is not a number: "
+                              f"{e.get('return')!r}")
         if e.get("explore_p") is not None and not _number(e["explore_p"]):
             raise ConfigError(f"{path}: episode {i}: 'explore_p' is not a number: "
                               f"{e['explore_p']!r}")
@@ -165,7 +173,8 @@ def _curve(args: argparse.Namespace) -> None:
         s = read_summary(path)
         label = f"{s['learner']} seed {s['seed']} ({path.resolve().parent.name})"
         summaries[label if label not in summaries else str(path)] = s
-    if all(e["final_distance"] is None for s in summaries.values() for e in s["episodes"]):
+    if headline(summaries) == "final_distance" and all(
+            e["final_distance"] is None for s in summaries.values() for e in s["episodes"]):
         raise ConfigError(
             f"{', '.join(map(str, args.summaries))}: every final_distance is null (every "
             "episode started lost): nothing to plot"

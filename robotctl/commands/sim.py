@@ -141,17 +141,13 @@ def run(args: argparse.Namespace) -> int:
 
                 def show(e: EpisodeResult, progress: Progress = progress,
                          evaluating: Progress = evaluating, last: int = cfg.run.episodes) -> None:
-                    final = "  n/a" if e.final_distance != e.final_distance else (
-                        f"{e.final_distance:.3f}")
-                    progress.update(e.index + 1, f"final {final} {e.outcome:<7} p_rnd "
+                    progress.update(e.index + 1, f"{figure(e)} {e.outcome:<7} p_rnd "
                                     f"{e.explore_p:.2f}")
                     if e.index + 1 == last:
                         evaluating.start = time.monotonic()  # the evaluation's clock starts now
 
                 def shown(e: EpisodeResult, progress: Progress = evaluating) -> None:
-                    final = "  n/a" if e.final_distance != e.final_distance else (
-                        f"{e.final_distance:.3f}")
-                    progress.update(e.index + 1, f"final {final} {e.outcome:<7}")
+                    progress.update(e.index + 1, f"{figure(e)} {e.outcome:<7}")
 
                 if live is not None:
                     live.attach(r)
@@ -170,26 +166,36 @@ def run(args: argparse.Namespace) -> int:
                    title=f"{config.run.task}, seed {config.run.seed}, {config.run.clock}")
     episodes = config.run.episodes
     first = max(1, episodes - 4)
+    returns = config.run.task in RF_TASKS
+    name, key, mean = (("return", "return", "mean_return") if returns else
+                       ("final distance", "final_distance", "mean_final_distance"))
     for learner, (folder, _) in runs.items():
         summary = summaries[learner]
         timing = json.loads((folder / TIMING).read_text())
         evaluation = summary["evaluation"]
-        greedy = "" if evaluation is None or evaluation["mean_final_distance"] is None else (
-            f"greedy {evaluation['mean_final_distance']:.4f} over {evaluation['episodes']} "
-            "evaluation episodes; ")
+        greedy = "" if evaluation is None or evaluation.get(mean) is None else (
+            f"greedy {evaluation[mean]:.4f} over {evaluation['episodes']} evaluation episodes; ")
         print(
-            f"{learner}: mean final distance over episodes {first}-{episodes}: "
-            f"{tail_mean(summary, first, episodes):.4f}; {greedy}{summary['experiences_learned']}/"
-            f"{summary['experiences_offered']} experiences learned; "
-            f"{timing['cpu_ms_per_step']:.2f} ms CPU per step; {summary['wall_s']:.1f} s"
+            f"{learner}: mean {name} over episodes {first}-{episodes}: "
+            f"{tail_mean(summary, first, episodes, key):.4f}; {greedy}"
+            f"{summary['experiences_learned']}/{summary['experiences_offered']} experiences "
+            f"learned; {timing['cpu_ms_per_step']:.2f} ms CPU per step; {summary['wall_s']:.1f} s"
         )
     print(f"wrote {out}/run.db, {SUMMARY}, learning_curve.png, checkpoint.npz")
     return 0
 
 
-def tail_mean(summary: dict, first: int, last: int) -> float:
-    """Mean ``final_distance`` over episodes ``first``..``last`` (1-based, inclusive), ignoring
-    episodes without one (NaN if none has)."""
-    rows = [e["final_distance"] for e in summary["episodes"]
-            if first <= e["index"] + 1 <= last and e["final_distance"] is not None]
+def figure(e: EpisodeResult) -> str:
+    """An episode's figure for a progress line: its final distance, or its return for a task
+    without a distance."""
+    if e.final_distance == e.final_distance:
+        return f"final {e.final_distance:.3f}"
+    return f"return {e.return_:.0f}" if e.return_ == e.return_ else "final   n/a"
+
+
+def tail_mean(summary: dict, first: int, last: int, key: str = "final_distance") -> float:
+    """Mean ``key`` (``final_distance`` or ``return``) over episodes ``first``..``last``
+    (1-based, inclusive), ignoring episodes without one (NaN if none has)."""
+    rows = [e[key] for e in summary["episodes"]
+            if first <= e["index"] + 1 <= last and e[key] is not None]
     return sum(rows) / len(rows) if rows else float("nan")
