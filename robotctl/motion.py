@@ -13,7 +13,8 @@ its stop.
 
 :attr:`Motion.command_times` keeps when each move's wheel command went out (``time.monotonic()``
 after the driver's ``set_wheels`` returned), so a profiler can tell how old the sensing was that
-the command was chosen from (``robotctl profile``).
+the command was chosen from, and :attr:`Motion.moved_s` how long the moves lasted, so it can
+tell what a step cost beyond them (``robotctl profile``).
 """
 
 from __future__ import annotations
@@ -52,6 +53,8 @@ class Motion:
             commands, s, oldest first: each taken when ``set_wheels`` returned (the command
             sent; acknowledged too on links that acknowledge).
         watcher: slices timed holds while it watches (a view's live frames); None: never.
+        moved_s: the moves' time so far, s on the clock: each timed move's ``seconds``, each
+            move completed by odometry from its command to its last reading.
     """
 
     KEPT_COMMANDS = 64
@@ -60,6 +63,7 @@ class Motion:
         self.driver, self.clock = driver, clock
         self.command_times: deque[float] = deque(maxlen=self.KEPT_COMMANDS)
         self.watcher: HoldWatcher | None = None
+        self.moved_s = 0.0
         self._between_s = 0.0  # wall time the watcher's latest call took, s
 
     @property
@@ -75,6 +79,7 @@ class Motion:
         """Hold normalised wheel speeds (each in [-1, 1]) for ``seconds`` (> 0)."""
         self._command(left, right)
         self._hold(seconds)
+        self.moved_s += seconds
 
     def _hold(self, seconds: float) -> None:
         """Let ``seconds`` pass on the clock; sliced while :attr:`watcher` watches."""
@@ -107,13 +112,16 @@ class Motion:
         """
         start = self.clock.now()
         self._command(left, right)
-        self.clock.sleep(poll_s)
-        reading = self.driver.read()
-        while not done(reading):
-            if self.clock.now() - start >= timeout_s:
-                raise DriverTimeout(
-                    f"{self.driver.url}: move not completed within {timeout_s:g} s"
-                )
+        try:
             self.clock.sleep(poll_s)
             reading = self.driver.read()
-        return reading
+            while not done(reading):
+                if self.clock.now() - start >= timeout_s:
+                    raise DriverTimeout(
+                        f"{self.driver.url}: move not completed within {timeout_s:g} s"
+                    )
+                self.clock.sleep(poll_s)
+                reading = self.driver.read()
+            return reading
+        finally:
+            self.moved_s += self.clock.now() - start

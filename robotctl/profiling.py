@@ -13,8 +13,11 @@ Per control step it keeps each stage's time (:data:`robotctl.loop.STAGES`: ``pol
 ``capture``, ``classify``, ``read``, ``observe``, ``offer``; a stage the task does not use is
 absent) and:
 
-* ``loop``: one whole control step, from one step's end to the next's, less the fixed action time
-  (``action_time_s + settle_time_s``): what a step costs beyond the action it carries out;
+* ``loop``: one whole control step, from one step's end to the next's, less its moves' time
+  (:attr:`robotctl.motion.Motion.moved_s`: ``action_time_s`` for the centre task, the turn and
+  forward move for the steering tasks) and ``settle_time_s``: what a step costs beyond the
+  action it carries out;
+* ``motion``: that moves' time per step;
 * ``sensing_age``: from a step's sensing (``sensed_at``) to the first wheel command of the next
   step, the action chosen from that sensing (:attr:`robotctl.motion.Motion.command_times`); kept
   for steps whose previous step was timed too, so each is at most the sum of their two ``loop``s;
@@ -136,7 +139,8 @@ class PhaseSamples:
 
     Attributes:
         stages: per stage name, one time per counted step.
-        loop: per counted step after an episode's first: the step less the fixed action time.
+        loop: per counted step after an episode's first: the step less its moves and settling.
+        motion: per such step: its moves' time.
         sensing_age: per counted step after an episode's first: sensing to the next command.
         swap: per counted step: the read of the published policy.
         steps: control steps run (warm-up included); counted: those timed.
@@ -148,6 +152,7 @@ class PhaseSamples:
 
     stages: dict[str, list[float]] = field(default_factory=dict)
     loop: list[float] = field(default_factory=list)
+    motion: list[float] = field(default_factory=list)
     sensing_age: list[float] = field(default_factory=list)
     swap: list[float] = field(default_factory=list)
     steps: int = 0
@@ -178,14 +183,15 @@ class _Profiler:
                  warmup: int) -> None:
         self.env, self.learner, self.block_s, self.warmup = env, learner, block_s, warmup
         self.blocks = 2 * blocks
-        self.fixed_s = env.config.action_time_s + env.config.settle_time_s
+        self.settle_s = env.config.settle_time_s
         self.block, self.phase = 0, PHASES[0]
         self.samples = {p: PhaseSamples() for p in PHASES}
         self.updates: list[UpdateTiming] = []
         self._learned = 0
         self.block_began = time.monotonic()
         self._in_block = 0  # steps run in the current block
-        self._previous: tuple[int, float, float] | None = None  # episode, hook time, sensed_at
+        # episode, hook time, sensed_at, the motion's moved_s
+        self._previous: tuple[int, float, float, float] | None = None
         self._previous_timed = False  # the previous step's loop was counted
 
     def begin(self) -> None:
@@ -202,20 +208,22 @@ class _Profiler:
             s.offered += 1
             s.accepted += r.learned
         timed = False
+        moved = self.env.motion.moved_s
         if self._in_block > self.warmup:
             s.counted += 1
             for name, seconds in r.timings.items():
                 s.stages.setdefault(name, []).append(seconds)
             s.swap.append(self.learner.last_swap_s)
             if self._previous is not None and self._previous[0] == r.episode:
-                _, before, sensed = self._previous
-                s.loop.append(now - before - self.fixed_s)
+                _, before, sensed, moved_before = self._previous
+                s.motion.append(moved - moved_before)
+                s.loop.append(now - before - (moved - moved_before) - self.settle_s)
                 timed = True
                 command = self._first_command_after(sensed)
                 # only after a timed step: then every age is at most the sum of two loops
                 if self._previous_timed and command is not None and command <= r.sensed_at:
                     s.sensing_age.append(command - sensed)
-        self._previous, self._previous_timed = (r.episode, now, r.sensed_at), timed
+        self._previous, self._previous_timed = (r.episode, now, r.sensed_at, moved), timed
         self.check_time(now)
 
     def episode_done(self, e: EpisodeResult) -> None:
@@ -354,6 +362,7 @@ def report(result: ProfileResult, **extra: Any) -> dict[str, Any]:
         "stages": {name: _phased(result, lambda s, n=name: s.stages.get(n, ()))
                    for name in present},
         "loop": {**loop, "p99_ratio": ratio},
+        "motion": _phased(result, lambda s: s.motion),
         "sensing_age": _phased(result, lambda s: s.sensing_age),
         "swap": swap,
         "learner_update": {
@@ -387,9 +396,11 @@ def table(data: dict[str, Any]) -> str:
         return f"{label:<15}" + " ".join(cells[:4]) + " |" + " ".join(cells[4:]) + f"  {unit}"
 
     idle, busy = data["phases"]["idle"], data["phases"]["busy"]
+    moves = data["motion"]["p50_ms"]
     lines = [
         f"robotctl profile: {data['driver']}, {data['task']}, {data['learner']}, action "
-        f"{1e3 * data['action_time_s']:g} ms + settle {1e3 * data['settle_time_s']:g} ms, "
+        f"{'-' if moves is None else f'{moves:.4g}'} ms (p50) + settle "
+        f"{1e3 * data['settle_time_s']:g} ms, "
         f"2 x {data['phase_s']:g} s" + (f" in {data['blocks']} blocks each"
                                         if data.get("blocks", 1) > 1 else ""),
         f"idle: {idle['steps']} steps, {idle['learned']} learned; busy: {busy['steps']} steps, "

@@ -26,7 +26,7 @@ from robotctl.build import build
 from robotctl.cli import build_parser, main
 from robotctl.config import RunConfig, RunSpec
 from robotctl.env import LoopConfig
-from robotctl.errors import ConfigError
+from robotctl.errors import ConfigError, DriverTimeout
 from robotctl.learners.base import Experience, Learner
 from robotctl.learning import LearnerThread
 from robotctl.loop import StepRecord
@@ -87,7 +87,7 @@ def fake_profiler(monkeypatch: pytest.MonkeyPatch, *, block_s: float, blocks: in
                   warmup: int = 0):
     clock = FakeClockTime()
     monkeypatch.setattr(profiling, "time", clock)
-    motion = SimpleNamespace(command_times=deque(maxlen=64))
+    motion = SimpleNamespace(command_times=deque(maxlen=64), moved_s=0.0)
     env = SimpleNamespace(config=LoopConfig(action_time_s=0.1, settle_time_s=0.05), motion=motion)
     thread = SimpleNamespace(updates_since=lambda learned: (learned, []))
     learner = SimpleNamespace(learning=False, last_swap_s=2e-6, thread=thread)
@@ -97,25 +97,29 @@ def fake_profiler(monkeypatch: pytest.MonkeyPatch, *, block_s: float, blocks: in
 def test_loop_and_sensing_age_come_from_the_step_ends_and_the_next_command(monkeypatch):
     clock, motion, learner, p = fake_profiler(monkeypatch, block_s=100.0)
     # step 0 ends at 1.0; step 1 ends at 1.18, sensed at 1.17; step 2 commands at 1.184 and
-    # 1.3, senses at 1.36 and ends at 1.37: loop = 0.19 - (0.1 + 0.05) = 0.04, sensing age =
-    # 1.184 - 1.17 = 0.014
-    for now, sensed, commands in ((1.0, 0.99, [0.8]), (1.18, 1.17, [1.01]),
-                                  (1.37, 1.36, [1.184, 1.3])):
+    # 1.3, moves 0.1 s, senses at 1.36 and ends at 1.37: loop = 0.19 - (0.1 + 0.05) = 0.04,
+    # sensing age = 1.184 - 1.17 = 0.014; step 3 (a steering task's turn and forward move)
+    # moves 0.5 s and ends at 1.95: loop = 0.58 - (0.5 + 0.05) = 0.03
+    for now, sensed, commands, moves in ((1.0, 0.99, [0.8], 0.1), (1.18, 1.17, [1.01], 0.1),
+                                         (1.37, 1.36, [1.184, 1.3], 0.1),
+                                         (1.95, 1.94, [1.38, 1.7], 0.5)):
         motion.command_times.extend(commands)
+        motion.moved_s += moves
         clock.now = now
         p.hook(record(0, 0, sensed))
     s = p.samples["idle"]
-    assert s.loop == pytest.approx([0.03, 0.04])
-    assert s.sensing_age == pytest.approx([0.014])  # step 1's previous step was not timed
-    assert s.swap == [2e-6] * 3
-    assert s.stages["capture"] == [2e-3] * 3
+    assert s.loop == pytest.approx([0.03, 0.04, 0.03])
+    assert s.motion == pytest.approx([0.1, 0.1, 0.5])
+    assert s.sensing_age == pytest.approx([0.014, 0.02])  # step 1's previous step was untimed
+    assert s.swap == [2e-6] * 4
+    assert s.stages["capture"] == [2e-3] * 4
     # a new episode: its first step has no previous step, so no loop and no sensing age
     p.episode_done(None)
-    motion.command_times.append(1.4)
-    clock.now = 1.5
-    p.hook(record(1, 0, 1.45))
-    assert len(s.loop) == 2 and len(s.sensing_age) == 1
-    assert s.steps == 4 and s.episodes == {0, 1} and s.offered == 0
+    motion.command_times.append(2.0)
+    clock.now = 2.1
+    p.hook(record(1, 0, 2.05))
+    assert len(s.loop) == 3 and len(s.sensing_age) == 2
+    assert s.steps == 5 and s.episodes == {0, 1} and s.offered == 0
 
 
 def run_fake_steps(clock, motion, learner, p, period_s: float) -> list[str]:
@@ -326,6 +330,39 @@ def test_motion_records_when_each_wheel_command_went_out():
     for _ in range(100):
         motion.drive(0.1, 0.1, 0.1)
     assert len(motion.command_times) == Motion.KEPT_COMMANDS
+
+
+def test_motion_counts_its_moves_time_timed_and_by_odometry():
+    """``moved_s`` is what the profile takes out of a step: each timed move's seconds, and an
+    odometry move's time from its command to its last reading (a timed-out one's too)."""
+
+    class Driver:
+        url = "fake://"
+
+        def set_wheels(self, left: float, right: float) -> None:
+            pass
+
+        def read(self):
+            return None
+
+    class Clock:
+        t = 0.0
+
+        def now(self) -> float:
+            return self.t
+
+        def sleep(self, seconds: float) -> None:
+            self.t += seconds
+
+    motion = Motion(Driver(), Clock())
+    motion.drive(0.5, 0.5, 0.3)
+    assert motion.moved_s == pytest.approx(0.3)
+    readings = iter(range(10))
+    motion.drive_until(0.2, 0.2, lambda _: next(readings) == 3, timeout_s=1.0, poll_s=0.02)
+    assert motion.moved_s == pytest.approx(0.3 + 4 * 0.02)
+    with pytest.raises(DriverTimeout):
+        motion.drive_until(0.2, 0.2, lambda _: False, timeout_s=0.1, poll_s=0.02)
+    assert motion.moved_s == pytest.approx(0.38 + 0.1, abs=0.021)
 
 
 # -- the command on the simulator -------------------------------------------------------------

@@ -133,15 +133,17 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(
                 f"{config.run.driver_url}: the {phase} phase timed no whole control step "
                 f"({samples.steps} steps): episodes ended at once (is the landmark in view?) "
-                "or --seconds is too short for the action time")
+                "or --seconds is too short for the task's moves (a steering task's step takes "
+                "about a second: give it a minute)")
     data = report(result, versions=versions())
     try:
         write_json(args.json, data)
     except OSError as e:
         raise ConfigError(f"--json {args.json}: cannot write: {e}") from e
     if args.png is not None:
+        moves = data["motion"]["p50_ms"]
         draw_histograms(result, args.png, title=f"{data['driver']}, {data['learner']}, action "
-                        f"{1e3 * data['action_time_s']:g} ms")
+                        f"{'-' if moves is None else f'{moves:.4g}'} ms (p50)")
     print(table(data))
     print(f"wrote {args.json}" + (f" and {args.png}" if args.png else ""))
     return 0
