@@ -26,16 +26,41 @@ def learn(learner, s, a, r, s2=(0.0, 0.0), done=False):
     learner.learn(Experience(np.array(s), np.array([a]), r, np.array(s2), done))
 
 
-def test_an_empty_network_adds_a_unit_with_the_reward_as_q():
-    learner = RBFLearner(2, 1)
-    assert learner.snapshot().greedy(np.zeros(2)) == pytest.approx([0.0])
-    assert learner.snapshot().q_max(np.zeros(2)) == 0.0
+def test_an_unfamiliar_situation_gets_a_random_action_and_the_select_unit():
+    learner = RBFLearner(2, 1, seed=3)
+    p = learner.snapshot()
+    a = p.greedy(np.zeros(2))
+    assert a.shape == (1,) and -1 <= a[0] <= 1 and a[0] != 0.0
+    assert p.greedy(np.zeros(2)) != a, "a fresh draw each time"
+    assert RBFLearner(2, 1, seed=3).snapshot().greedy(np.zeros(2)) == a, "seeded"
+    assert learner.snapshot().greedy(np.zeros(2)) != a, "each snapshot its own stream"
+    assert p.q_max(np.zeros(2)) == 0.0
+    # select adds {s, 0, a}; the update finds it (y = 1): Qmax(s' = 0) = 0 (the only unit)
     learn(learner, (0.2, 0.4), 0.6, 1.0)
     assert learner.units == 1
     assert learner.w_s[0] == pytest.approx([0.2, 0.4])
-    assert learner.w_q[0] == 1.0 and learner.w_a[0] == pytest.approx(0.8)  # (0.6 + 1) / 2
+    assert learner.w_q[0] == pytest.approx(0.5 * 1.0)
+    assert learner.w_a[0] == pytest.approx(0.8)  # (0.6 + 1) / 2
 
 
+def test_a_penalised_action_in_a_new_situation_is_pushed_to_the_opposite():
+    learner = one_unit()
+    # select at (0.6, 0): exp(-(0.36 + 0.4^2) / 0.16) = 0.039 <= 0.1: unit {s, 0, 0.6} added;
+    # Qmax(s' = 0): the old unit (exp(-(0 + 0.16) / 0.16) = 0.37) -> 0.2
+    learn(learner, (0.6, 0.0), 0.2, -1.0)
+    assert learner.units == 2
+    assert learner.w_s[1] == pytest.approx([0.6, 0.0])
+    assert learner.w_q[1] == pytest.approx(0.5 * (-1.0 + 0.5 * 0.2))
+    assert learner.w_a[1] == pytest.approx(0.6 + 0.2 * ((1 - 0.6) - 0.6))
+    assert learner.w_q[0] == 0.2, "the old unit is left alone"
+
+
+def test_a_unit_with_q_minus_one_never_accepts_under_select():
+    learner = one_unit(w_q=-1.0, w_a=0.9)
+    # exp(-(0 + 1) / 0.16) = 0.002 on the unit itself
+    assert not learner.snapshot().familiar(np.zeros(2))
+    assert not one_unit(w_q=-0.6).snapshot().familiar(np.zeros(2))  # exp(-0.64 / 0.16) = 0.018
+    assert one_unit(w_q=0.2).snapshot().familiar(np.zeros(2))  # exp(-0.16 / 0.16) = 0.37
 # one unit {w_s 0, w_q 0.2, w_a 0.5}; s = (0.1, 0), env action 0.2 = 0.6 in [0, 1]:
 # y = exp(-(0.01 + 0.01) / 0.16) = 0.88 > 0.1; Qmax(s' = 0) = 0.2 (the only unit)
 @pytest.mark.parametrize("r, done, w_q, w_a", [
@@ -53,16 +78,15 @@ def test_update_of_the_matching_unit(r, done, w_q, w_a):
     assert learner.w_s[0] == pytest.approx([0.01 * 0.1, 0.0])
 
 
-def test_a_situation_no_unit_accepts_gets_a_new_unit():
-    learner = one_unit()
-    # y = exp(-(0.36 + 0.01) / 0.16) = 0.099 < accept 0.1
-    learn(learner, (0.6, 0.0), 0.2, -1.0)
+def test_an_action_no_unit_accepts_gets_a_new_unit_with_the_reward_as_q():
+    learner = one_unit(w_q=1.0, w_a=0.0)  # select at 0: y = 1, familiar
+    # update: action 1 (env 1): exp(-(0 + 1) / 0.16) = 0.002 <= 0.1
+    learn(learner, (0.0, 0.0), 1.0, -1.0)
     assert learner.units == 2
-    assert learner.w_s[1] == pytest.approx([0.6, 0.0])
-    assert (learner.w_q[1], learner.w_a[1]) == pytest.approx((-1.0, 0.6))
-    assert learner.w_q[0] == 0.2, "the old unit is left alone"
-    learner = one_unit()
-    learn(learner, (0.59, 0.0), 0.2, -1.0)  # y = exp(-(0.3481 + 0.01) / 0.16) = 0.107
+    assert (learner.w_q[1], learner.w_a[1]) == pytest.approx((-1.0, 1.0))
+    assert learner.w_q[0] == 1.0, "the old unit is left alone"
+    learner = one_unit(w_q=1.0, w_a=0.0)
+    learn(learner, (0.0, 0.0), -0.2, -1.0)  # action 0.4: exp(-0.16 / 0.16) = 0.37
     assert learner.units == 1
 
 
@@ -99,7 +123,7 @@ def test_snapshots_are_frozen_and_checkpoints_round_trip(tmp_path):
 
 def test_a_vector_action_is_learned_per_component():
     learner = make_learner("rbf", state_dim=2, action_dim=2)
-    assert learner.snapshot().greedy(np.zeros(2)) == pytest.approx([0.0, 0.0])
+    assert learner.snapshot().greedy(np.zeros(2)).shape == (2,)
     learner.learn(Experience(np.zeros(2), np.array([0.6, -0.2]), 1.0, np.zeros(2)))
     assert learner.w_a.shape == (1, 2) and learner.w_a[0] == pytest.approx([0.8, 0.4])
     # (0.7, 0.3) in [0, 1]: y = exp(-(0.01 + 0.01) / 0.16) > 0.1; pushed to the opposite (0.3, 0.7)

@@ -8,7 +8,8 @@ opposite displacement. The network starts with no unit. With ``y_i(s, b, c) = ex
 w_s[i]|^2 + (b - c_i)^2) / sigma^2)``::
 
     select(s):     i* = argmax_i y_i with the Q part ((1 - w_q[i]) / 2)^2: "q = 1", the unit
-                   most like s among those with the highest Q; act w_a[i*]
+                   most like s among those with the highest Q; if y_i* > accept act w_a[i*],
+                   else add the unit {w_s = s, w_q = 0, w_a = U[0, 1]} and act its w_a
     Qmax(s):       w_q[i*] of that same unit (0 with no unit)
     update(s, a, r, q = Qmax(s')) (q = 0 at a terminal transition):
                    i* = argmax_i exp(-(|s - w_s[i]|^2 + (a - w_a[i])^2) / sigma^2)
@@ -17,11 +18,16 @@ w_s[i]|^2 + (b - c_i)^2) / sigma^2)``::
                                       r < 0: w_a += eta_a ((1 - a) - w_a)   (pushed to the opposite)
                    else:              add the unit {w_s = s, w_q = r, w_a = a}
 
-Deviation from the seed, forced by the frozen-policy design: the seed's ``select`` also adds a
-unit {w_s = s, w_q = 0, w_a = U[0, 1]} when no unit accepts ``s``. A snapshot here never changes
-the network, so the greedy action is the best unit's even below ``accept`` (straight ahead,
-action 0, with no unit), random actions come from the explorer, and the unit for a new
-situation is added by the update of the experience it produced (with ``w_q = r``).
+A unit with ``w_q = -1`` never accepts under ``select`` (its Q part alone is ``exp(-1 /
+sigma^2)``), so a situation known only for its penalties gets a fresh unit and a fresh random
+action: that is how the seed's network leaves an action that bumps.
+
+The select rule across the frozen-policy design: a snapshot never changes the network, so its
+``greedy`` answers a situation no unit accepts with a uniform random action (from the
+snapshot's own stream, :func:`robotctl.seeding.generator` ``(seed, "learner", n)`` for the
+``n``-th snapshot, so a seed replays exactly), and :meth:`RBFLearner.learn` adds the select unit
+``{s, 0, a}`` with the executed action ``a`` before it applies the update (which then finds that
+unit) and reads ``Qmax(s')``.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from robotctl.checkpoint import save_npz
 from robotctl.checks import finite, require
 from robotctl.errors import CheckpointError
 from robotctl.learners.base import Experience, Learner, check_dims
+from robotctl.seeding import generator
 
 
 @dataclass(frozen=True)
@@ -84,10 +91,14 @@ def _to_unit(action: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
 
 
 class RBFPolicy:
-    """A frozen copy of the network."""
+    """A frozen copy of the network; ``seed`` and ``index`` key the stream of its random
+    actions (drawn only when ``greedy`` meets a situation no unit accepts)."""
 
-    def __init__(self, w_s: np.ndarray, w_q: np.ndarray, w_a: np.ndarray, sigma: float) -> None:
-        self.w_s, self.w_q, self.w_a, self.sigma = w_s, w_q, w_a, sigma
+    def __init__(self, w_s: np.ndarray, w_q: np.ndarray, w_a: np.ndarray, sigma: float,
+                 accept: float, *, seed: int = 0, index: int = 0) -> None:
+        self.w_s, self.w_q, self.w_a, self.sigma, self.accept = w_s, w_q, w_a, sigma, accept
+        self.seed, self.index = seed, index
+        self._rng: np.random.Generator | None = None
 
     def selected(self, state: np.ndarray) -> tuple[int, float]:
         """``select``'s unit and its activation (the "q = 1" query); (-1, 0) with no unit."""
@@ -98,17 +109,24 @@ class RBFPolicy:
         i = int(np.argmax(y))
         return i, float(y[i])
 
+    def familiar(self, state: np.ndarray) -> bool:
+        """Some unit accepts ``state`` under ``select`` (activation above ``accept``)."""
+        return self.selected(state)[1] > self.accept
+
     def q_max(self, state: np.ndarray) -> float:
         """``Qmax(s)``: the selected unit's Q weight, 0 with no unit."""
         i, _ = self.selected(state)
         return float(self.w_q[i]) if i >= 0 else 0.0
 
     def greedy(self, state: np.ndarray) -> np.ndarray:
-        """The selected unit's action in [-1, 1], shape (action_dim,); 0 (straight on, no
-        displacement) with no unit."""
-        i, _ = self.selected(state)
-        return np.atleast_1d(2.0 * self.w_a[i] - 1.0 if i >= 0
-                             else np.zeros(self.w_a.shape[1:]))
+        """The selected unit's action in [-1, 1], shape (action_dim,); a uniform random one
+        when no unit accepts ``state`` (the seed's new unit, see the module docstring)."""
+        i, y = self.selected(state)
+        if y > self.accept:
+            return np.atleast_1d(2.0 * self.w_a[i] - 1.0)
+        if self._rng is None:
+            self._rng = generator(self.seed, "learner", self.index)
+        return self._rng.uniform(-1.0, 1.0, max(1, int(np.prod(self.w_a.shape[1:]))))
 
     def matched(self, state: np.ndarray, action01: np.ndarray) -> tuple[int, float]:
         """``update``'s unit for (state, action in [0, 1] of a unit's action shape) and its
@@ -145,7 +163,7 @@ class RBFLearner(Learner):
         action_dim: length of the action: 1 (the seed's steering, ``w_a`` of shape (n,)) or
             more (its arm's joint displacements, ``w_a`` of shape (n, action_dim)).
         config: constants; ``None`` uses the seed's.
-        seed: kept for the common signature (the learner draws nothing at random).
+        seed: seed of the snapshots' random actions (see the module docstring).
     """
 
     kind = "rbf"
@@ -159,13 +177,19 @@ class RBFLearner(Learner):
         self.w_s = np.zeros((0, state_dim))
         self.w_q = np.zeros(0)
         self.w_a = np.zeros((0, *self._action_shape))
+        self._snapshots = 0
 
     @property
     def units(self) -> int:
         return len(self.w_q)
 
     def _policy(self) -> RBFPolicy:
-        return RBFPolicy(self.w_s, self.w_q, self.w_a, self.config.sigma)
+        return RBFPolicy(self.w_s, self.w_q, self.w_a, self.config.sigma, self.config.accept)
+
+    def _add(self, s: np.ndarray, q: float, a: np.ndarray) -> None:
+        self.w_s = np.vstack([self.w_s, s])
+        self.w_q = np.append(self.w_q, q)
+        self.w_a = np.concatenate([self.w_a, [a]])
 
     def learn(self, experience: Experience) -> None:
         """The update rule on one transition (see the module docstring)."""
@@ -173,13 +197,15 @@ class RBFLearner(Learner):
         s = np.asarray(experience.state, float)
         a = _to_unit(experience.action, self._action_shape)
         r = float(experience.reward)
+        room = self.units < cfg.max_units
+        if room and not self._policy().familiar(s):
+            self._add(s, 0.0, a)  # select's unit, acted on
+            room = self.units < cfg.max_units
         policy = self._policy()
         q = 0.0 if experience.done else policy.q_max(experience.next_state)
         i, y = policy.matched(s, a)
-        if i < 0 or (y <= cfg.accept and self.units < cfg.max_units):
-            self.w_s = np.vstack([self.w_s, s])
-            self.w_q = np.append(self.w_q, r)
-            self.w_a = np.concatenate([self.w_a, [a]])
+        if y <= cfg.accept and room:
+            self._add(s, r, a)
             return
         self.w_q[i] += cfg.eta_q * (r + cfg.gamma * q - self.w_q[i])
         self.w_s[i] += cfg.eta_s * (s - self.w_s[i])
@@ -189,8 +215,10 @@ class RBFLearner(Learner):
             self.w_a[i] += cfg.eta_a * ((1.0 - a) - self.w_a[i])
 
     def snapshot(self) -> RBFPolicy:
-        """An independent frozen copy of the units."""
-        return RBFPolicy(self.w_s.copy(), self.w_q.copy(), self.w_a.copy(), self.config.sigma)
+        """An independent frozen copy of the units, with the next stream of random actions."""
+        self._snapshots += 1
+        return RBFPolicy(self.w_s.copy(), self.w_q.copy(), self.w_a.copy(), self.config.sigma,
+                         self.config.accept, seed=self.seed, index=self._snapshots)
 
     def save(self, path: Path, *, extra: dict | None = None) -> None:
         """Checkpoint the units."""
