@@ -7,7 +7,9 @@ course of walls; Khepera scenarios (``obstacle``, ``constrained``, ``wall``) hav
 sensors and no camera:
 
 * ``obstacle``: a 0.8 m x 0.8 m open arena with six round obstacles (25-40 mm) and a block;
-* ``constrained``: a 0.5 m x 0.5 m arena crowded with small 8 mm pins, 0.1 m apart;
+* ``constrained``: the seed's test arena (its fig. 5.10): a 0.3 m x 0.3 m square, a seventh of
+  ``obstacle``'s free surface, with two 8 mm pins 0.1 m from two sides and 0.14 m apart, so
+  the robot (55 mm) passes between them and between a pin and the wall;
 * ``wall``: a wall-following course, a 0.9 m x 0.6 m room whose walls have two bays and a
   corner block to follow around (starts by the wall, which is on the robot's right).
 """
@@ -96,8 +98,7 @@ SCENARIOS: dict[str, Scenario] = {
     ),
 }
 
-_PINS = tuple(((0.05 + 0.1 * i + 0.05 * (j % 2), 0.05 + 0.1 * j), 0.004)
-              for j in range(5) for i in range(4 + (j % 2 == 0)) if (i, j) != (2, 2))
+_PINS = (((0.1, 0.2), 0.004), ((0.2, 0.1), 0.004))
 
 SCENARIOS.update({
     "obstacle": Scenario(
@@ -108,8 +109,8 @@ SCENARIOS.update({
         walls=(((0.1, 0.4), (0.2, 0.4)),),
     ),
     "constrained": Scenario(
-        robot=KHEPERA2, width_m=0.5, height_m=0.5, patches=(), camera=None,
-        start=(0.25, 0.25, 0.0), wall_radius_m=0.005, ir=IRSpec(), circles=_PINS,
+        robot=KHEPERA2, width_m=0.3, height_m=0.3, patches=(), camera=None,
+        start=(0.15, 0.15, 0.0), wall_radius_m=0.005, ir=IRSpec(), circles=_PINS,
     ),
     "wall": Scenario(
         robot=KHEPERA2, width_m=0.9, height_m=0.6, patches=(), camera=None,

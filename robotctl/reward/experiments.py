@@ -1,8 +1,9 @@
 """Seed 000's Khepera comparisons, as runs of ``build(config)`` (see ``robotctl experiment``).
 
 * **Obstacle avoidance**: the growing RBF learner with Dynamic-UPA, once with the integral RF
-  (targets 0.5 / 0.1) and once with the maximum one (0.6 / 0.1), trained and then tested greedily
-  in the constrained arena (8 mm pins): collisions over ``test_moves`` greedy moves.
+  (targets 0.5 / 0.1) and once with the maximum one (0.6 / 0.1), trained in the ``obstacle``
+  arena and then tested greedily, as the seed's fig. 5.10, in the ``constrained`` one (a much
+  smaller free surface and two 8 mm pins): collisions over ``test_moves`` greedy moves.
 * **Wall following**: the RBF learner with the RF's fixed parameters ("plain") against the same
   with Dynamic-UPA (0.4 / 0.2), on the wall course; a run is *acceptable* when its greedy test
   follows the right wall: no bump, the right sensor never loses the wall (``s6`` above
@@ -21,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.build import build
+from robotctl.build import build, build_env
 from robotctl.config import RunConfig, RunSpec
 from robotctl.explore import ExploreConfig
 from robotctl.learners.rbf import RBFConfig
-from robotctl.loop import StepRecord
+from robotctl.loop import Controller, StepRecord
 from robotctl.reward.tuning import UPAConfig
 from robotctl.tasks.obstacle import INTEGRAL_RF, MAXIMUM_RF, ObstacleConfig
 from robotctl.tasks.wall import WallConfig
@@ -42,20 +43,25 @@ def _explore(episodes: int) -> ExploreConfig:
                          decay_episodes=max(1, episodes - 1), sigma=0.0)
 
 
-def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None]) -> dict:
-    """Train and test one configuration; the indicators of both phases."""
+def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None],
+         test_driver: str = "") -> dict:
+    """Train and test one configuration; the indicators of both phases. The greedy test runs
+    ``config.run.eval_episodes`` episodes in the training arena, or in ``test_driver``'s."""
     train = {"collisions": 0, "steps": 0, "estimator": 0.0, "reinforcement": 0.0}
     test = {"collisions": 0, "steps": 0}
+    eval_episodes = config.run.eval_episodes
+    if test_driver:
+        config = dataclasses.replace(config, run=dataclasses.replace(config.run, eval_episodes=0))
     with build(config, out=out, force=out is not None) as r:
-        sim = r.env.driver.simulation
         task = r.env.task
         estimator = "rho" if "rho" in task.rf.estimators else next(iter(task.rf.estimators))
-        last = {"collisions": sim.collisions}
+        counted = {"sim": r.env.driver.simulation, "collisions": 0}
+        counted["collisions"] = counted["sim"].collisions
 
         def hook(record: StepRecord) -> None:
             phase = test if record.evaluation else train
-            phase["collisions"] += sim.collisions - last["collisions"]
-            last["collisions"] = sim.collisions
+            phase["collisions"] += counted["sim"].collisions - counted["collisions"]
+            counted["collisions"] = counted["sim"].collisions
             phase["steps"] += 1
             if not record.evaluation:
                 train["estimator"] += record.info[estimator]
@@ -64,6 +70,15 @@ def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None
 
         r.controller.hooks.append(hook)
         r.execute()
+        if test_driver:
+            test_config = dataclasses.replace(config, run=dataclasses.replace(
+                config.run, driver=test_driver))
+            with build_env(test_config) as env:
+                counted["sim"] = env.driver.simulation
+                counted["collisions"] = counted["sim"].collisions
+                Controller(env=env, learner=r.thread, explorer=r.controller.explorer,
+                           seed=config.run.seed, hooks=[hook]).run(eval_episodes,
+                                                                   evaluation=True)
         dynamic = r.dynamic.to_json() if r.dynamic is not None else None
         units = getattr(r.learner, "units", None)
         parameters = dict(task.rf.parameters)
@@ -101,8 +116,9 @@ def obstacle_avoidance(*, runs: int, seed: int, episodes: int, test_moves: int =
                                                      reward=rf),
                              upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=True))
             config = dataclasses.replace(config, run=dataclasses.replace(
-                config.run, driver=f"sim://constrained?seed={seed + k}"))
-            row = _run(config, out / f"{name}-seed{seed + k}" if out else None, lambda r: None)
+                config.run, driver=f"sim://obstacle?seed={seed + k}"))
+            row = _run(config, out / f"{name}-seed{seed + k}" if out else None, lambda r: None,
+                       test_driver=f"sim://constrained?seed={seed + k}")
             rows.append(row)
             progress(f"obstacle {name} seed {seed + k}: {row['test_collisions']} collisions in "
                      f"{row['test_moves']} greedy moves, {row['units']} units")
