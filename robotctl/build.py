@@ -397,7 +397,8 @@ def build(
             if resume:
                 raise ConfigError(f"{source}: upa.dynamic: a run with Dynamic-UPA cannot be "
                                   "resumed (its tuner state is not checkpointed)")
-            dynamic = DynamicUPA(task.rf, config.upa)
+            dynamic = DynamicUPA(task.rf, config.upa, sensor_range=task.state_bounds,
+                                 components=task.state_dim)
             hooks.append(dynamic)
         controller = Controller(env=env, learner=thread,
                                 explorer=make_explorer(explore, learner=spec.learner,

@@ -136,3 +136,21 @@ def test_a_reward_table_loads_into_the_task_config(tmp_path):
     f = compile_reward(reward)
     assert f.reward({"ir": np.array([0, 0, 0.95, 0, 0, 0, 1, 1])}) == -1.0
     assert f.reward({"ir": np.array([0, 0, 0.5, 0, 0, 0, 1, 1])}) == 0.0
+
+
+@pytest.mark.parametrize("spec, expected", [
+    (EstimatorSpec("ir", kind="maximum"), (0.0, 1.0)),
+    (EstimatorSpec("ir", kind="maximum", difference=True), (-1.0, 1.0)),
+    (EstimatorSpec("ir", weights=(1, 1, 1, 1, 1, 1, 2, 2)), (0.0, 10.0)),
+    (EstimatorSpec("ir", weights=(1, 1, 1, 1, 1, 1, 2, 2), difference=True), (-10.0, 10.0)),
+    (EstimatorSpec("ir", index=(5,), difference=True, absolute=True), (0.0, 1.0)),
+    (EstimatorSpec("ir", kind="minimum", index=(0, 1), weights=(2, -1)), (-1.0, 0.0)),
+    (EstimatorSpec("ir"), (0.0, 8.0)),
+])
+def test_an_estimators_range_for_readings_in_zero_one(spec, expected):
+    f = compile_reward(rf("g < a", "h > b", g=spec, h=IR))
+    assert f.estimators["g"].range(0.0, 1.0, 8) == pytest.approx(expected)
+    assert f.range("a", 0.0, 1.0, 8) == pytest.approx(expected)
+    assert f.range("b", 0.0, 1.0, 8) == pytest.approx((0.0, 8.0))
+    with pytest.raises(ConfigError, match="used in no constraint"):
+        compile_reward(rf("g < a", g=spec)).range("b", 0.0, 1.0, 8)

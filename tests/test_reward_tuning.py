@@ -107,3 +107,17 @@ def test_dynamic_upa_never_stops_and_records_its_trajectory():
 def test_upa_config_ranges(field, value):
     with pytest.raises(ConfigError, match=f"^{field}: expected"):
         UPAConfig(**{field: value})
+
+
+def test_upa_keeps_each_parameter_in_its_estimators_range():
+    cfg = UPAConfig(p_plus=0.5, p_minus=0.5, step=0.3, window=1)
+    # never rewarded nor penalised: theta+ rises (g < theta+), theta- falls (g > theta-)
+    upa = UPA(cfg, theta_plus=0.5, theta_minus=0.5, direction_plus=1, direction_minus=-1,
+              range_plus=(0.0, 0.7), range_minus=(0.4, 1.0))
+    upa.update(0.0)
+    assert (upa.theta_plus, upa.theta_minus) == pytest.approx((0.7, 0.4))
+    upa.update(0.0)
+    assert (upa.theta_plus, upa.theta_minus) == pytest.approx((0.7, 0.4))
+    free = UPA(cfg, theta_plus=0.5, theta_minus=0.5, direction_plus=1, direction_minus=-1)
+    free.update(0.0)
+    assert (free.theta_plus, free.theta_minus) == pytest.approx((0.8, 0.2))

@@ -13,21 +13,21 @@ from __future__ import annotations
 import dataclasses
 
 from robotctl.loop import StepRecord
-from robotctl.reward.exploration import tuned_parameters
+from robotctl.reward.exploration import make_upa
 from robotctl.reward.expression import RewardFunction
-from robotctl.reward.tuning import UPA, UPAConfig
+from robotctl.reward.tuning import UPAConfig
 
 
 class DynamicUPA:
-    """Step hook tuning ``rf`` during learning towards ``config``'s targets."""
+    """Step hook tuning ``rf`` during learning towards ``config``'s targets, each parameter
+    kept in its estimator's range for a sensor of ``components`` readings in
+    ``sensor_range``."""
 
-    def __init__(self, rf: RewardFunction, config: UPAConfig) -> None:
+    def __init__(self, rf: RewardFunction, config: UPAConfig, *,
+                 sensor_range: tuple[float, float], components: int) -> None:
         self.rf, self.config = rf, config
-        self.plus, self.minus = tuned_parameters(rf)
-        self.upa = UPA(config, theta_plus=rf.parameters[self.plus],
-                       theta_minus=rf.parameters[self.minus],
-                       direction_plus=rf.direction(self.plus),
-                       direction_minus=rf.direction(self.minus), stop=False)
+        self.upa, self.plus, self.minus = make_upa(rf, config, sensor_range=sensor_range,
+                                                   components=components, stop=False)
 
     def __call__(self, record: StepRecord) -> None:
         if record.evaluation:

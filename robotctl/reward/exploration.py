@@ -50,6 +50,19 @@ def tuned_parameters(rf: RewardFunction) -> tuple[str, str]:
     return names["positive"][0], names["negative"][0]
 
 
+def make_upa(rf: RewardFunction, config: UPAConfig, *, sensor_range: tuple[float, float],
+             components: int, stop: bool = True) -> tuple[UPA, str, str]:
+    """A UPA over ``rf``'s theta+ and theta- (:func:`tuned_parameters`, also returned), from
+    their current values, each kept in its estimator's range for a sensor of ``components``
+    readings in ``sensor_range``."""
+    plus, minus = tuned_parameters(rf)
+    upa = UPA(config, theta_plus=rf.parameters[plus], theta_minus=rf.parameters[minus],
+              direction_plus=rf.direction(plus), direction_minus=rf.direction(minus), stop=stop,
+              range_plus=rf.range(plus, *sensor_range, components),
+              range_minus=rf.range(minus, *sensor_range, components))
+    return upa, plus, minus
+
+
 class _RandomSteps:
     """Uniformly random actions through ``env``, episode after episode."""
 
@@ -83,9 +96,9 @@ def tune_upa(env: RobotEnv, rf: RewardFunction, config: UPAConfig, *, seed: int,
              stop: bool = True) -> UPA:
     """Run UPA on ``env`` (whose task rewards with ``rf``) until it stops; returns it (its
     ``theta_plus``/``theta_minus`` are also set in ``rf``)."""
-    plus, minus = tuned_parameters(rf)
-    upa = UPA(config, theta_plus=rf.parameters[plus], theta_minus=rf.parameters[minus],
-              direction_plus=rf.direction(plus), direction_minus=rf.direction(minus), stop=stop)
+    task = env.task
+    upa, plus, minus = make_upa(rf, config, sensor_range=task.state_bounds,
+                                components=task.state_dim, stop=stop)
     steps = _RandomSteps(env, seed)
     while not upa.done:
         upa.update(steps.step())

@@ -271,6 +271,24 @@ class Estimator:
             s = self.weights * s
         return float(self.reduce(s))
 
+    def range(self, low: float, high: float, components: int) -> tuple[float, float]:
+        """The values the estimator can take when each of the sensor's ``components`` lies in
+        ``[low, high]``."""
+        n = len(self.spec.index) or components
+        w = self.weights if self.weights is not None else np.ones(n)
+        lows, highs = np.minimum(w * low, w * high), np.maximum(w * low, w * high)
+        if self.spec.kind == "integral":
+            g_low, g_high = float(lows.sum()), float(highs.sum())
+        elif self.spec.kind == "maximum":
+            g_low, g_high = float(lows.max()), float(highs.max())
+        else:
+            g_low, g_high = float(lows.min()), float(highs.min())
+        if self.spec.difference:
+            g_low, g_high = g_low - g_high, g_high - g_low
+        if self.spec.absolute:
+            g_low, g_high = max(0.0, g_low), max(abs(g_low), abs(g_high))
+        return g_low, g_high
+
     def value(self, current: Readings, previous: Readings | None) -> float:
         """The estimator on the current reading (its change since ``previous`` with
         ``difference``: 0 without a previous reading)."""
@@ -365,6 +383,18 @@ class RewardFunction:
                               "or both lists): tune it by hand")
         return found[0][1]
 
+    def range(self, parameter: str, low: float, high: float,
+              components: int) -> tuple[float, float]:
+        """The values of the estimators ``parameter`` is compared with (the smallest to the
+        largest), when each of a sensor's ``components`` lies in ``[low, high]``: beyond them
+        its constraint is always or never true."""
+        ranges = [self.estimators[c.estimator].range(low, high, components)
+                  for c in _constraints(self.positive) + _constraints(self.negative)
+                  if c.parameter == parameter]
+        if not ranges:
+            raise ConfigError(f"reward.parameters.{parameter}: used in no constraint")
+        return min(r[0] for r in ranges), max(r[1] for r in ranges)
+
     def list_of(self, parameter: str) -> str:
         """"positive" or "negative": the list ``parameter`` is compared in."""
         self.direction(parameter)
@@ -372,6 +402,14 @@ class RewardFunction:
         for where, node in (("positive", self.positive), ("negative", self.negative)):
             _directions(node, parameter, 1, where, found)
         return found[0][0]
+
+
+def _constraints(node: Node | None) -> list[Constraint]:
+    if node is None:
+        return []
+    if node.kind == "leaf":
+        return [node.constraint]
+    return [c for a in node.args for c in _constraints(a)]
 
 
 def _directions(node: Node | None, parameter: str, sign: int, where: str,

@@ -117,6 +117,10 @@ def _sign(x: float) -> int:
     return (x > 0) - (x < 0)
 
 
+def _clamp(x: float, bounds: tuple[float, float]) -> float:
+    return min(max(x, bounds[0]), bounds[1])
+
+
 class UPA:
     """The Update Parameters Algorithm (seed fig. 3.6); Dynamic-UPA with ``stop=False``.
 
@@ -126,18 +130,25 @@ class UPA:
         direction_plus, direction_minus: +1 when the list's proportion grows with its
             parameter (``g < theta``), -1 when it falls (``g > theta``).
         stop: stop after ``patience`` iterations within ``eps`` (UPA) or never (Dynamic-UPA).
+        range_plus, range_minus: ``(low, high)`` each parameter is kept in, the range of the
+            estimator it is compared with (:meth:`~robotctl.reward.expression.RewardFunction.
+            range`): beyond it a constraint is always or never true, and a parameter that had
+            walked past it would take many steps to come back.
 
     Feed it every exploratory step's reward with :meth:`update`; read ``theta_plus`` and
     ``theta_minus`` after each.
     """
 
     def __init__(self, config: UPAConfig, *, theta_plus: float, theta_minus: float,
-                 direction_plus: int, direction_minus: int, stop: bool = True) -> None:
+                 direction_plus: int, direction_minus: int, stop: bool = True,
+                 range_plus: tuple[float, float] = (-math.inf, math.inf),
+                 range_minus: tuple[float, float] = (-math.inf, math.inf)) -> None:
         if direction_plus not in (1, -1) or direction_minus not in (1, -1):
             raise ConfigError("UPA: directions must be +1 or -1")
         self.config, self.stop = config, stop
         self.theta_plus, self.theta_minus = float(theta_plus), float(theta_minus)
         self.direction_plus, self.direction_minus = direction_plus, direction_minus
+        self.range_plus, self.range_minus = range_plus, range_minus
         self.step_plus = self.step_minus = config.step
         self._window: deque[float] = deque(maxlen=config.window)
         self._check: deque[float] = deque(maxlen=config.check_window)
@@ -175,8 +186,10 @@ class UPA:
             if (self._previous[1] - cfg.p_minus) * e_minus < 0:
                 self.step_minus *= cfg.shrink
         # step 3: too many rewards -> move theta+ the way that gives fewer (and so for theta-)
-        self.theta_plus -= self.direction_plus * _sign(e_plus) * self.step_plus
-        self.theta_minus -= self.direction_minus * _sign(e_minus) * self.step_minus
+        self.theta_plus = _clamp(self.theta_plus - self.direction_plus * _sign(e_plus)
+                                 * self.step_plus, self.range_plus)
+        self.theta_minus = _clamp(self.theta_minus - self.direction_minus * _sign(e_minus)
+                                  * self.step_minus, self.range_minus)
         self._previous = (n_plus, n_minus)  # step 4
         self.iterations += 1
         c_plus, c_minus = self.checked()
