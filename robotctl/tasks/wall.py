@@ -10,6 +10,11 @@ with the *penalty* taking priority when both hold (the seed does not say which w
 reward priority, a robot far from every wall, whose right sensor reads a steady nothing, would
 be rewarded for it.
 
+The parameters start where the seed's runs did, for plain Q-learning and Dynamic-UPA alike:
+theta+ 0.3 and theta- just above a null reading (the seed's 0.001: "theta- could not be zero or
+the robot will never receive a negative reinforcement"; 0.05 here, where the simulated ring
+reads 0.02 +- 0.008 with nothing in range).
+
 The learning reflex for "nothing in sight" turns 20 deg clockwise before the forward move (the
 seed's; obstacle avoidance goes straight on).
 
@@ -32,7 +37,7 @@ WALL_RF = RewardConfig(
     positive="dright < theta_plus", negative="right < theta_minus", priority="negative",
     estimators={"right": EstimatorSpec("ir", index=(5,)),
                 "dright": EstimatorSpec("ir", index=(5,), difference=True, absolute=True)},
-    parameters={"theta_plus": 0.05, "theta_minus": 0.1},
+    parameters={"theta_plus": 0.3, "theta_minus": 0.05},
 )
 START_MARKS = 4
 
