@@ -41,6 +41,7 @@ from robotctl.learning import LearnerThread
 from robotctl.loop import Controller, EpisodeResult, StepRecord
 from robotctl.reflexes import Reflexes
 from robotctl.reward.dynamic import DynamicUPA
+from robotctl.reward.params import RF_TASKS
 from robotctl.store import RunDirectory, RunStore
 from robotctl.tasks import CentreTask, CorridorTask, ObstacleTask, Task, WallTask
 from robotctl.tasks.steering import SteeringTask
@@ -152,6 +153,17 @@ def build_env(
         )
         stack.pop_all()
         return env
+
+
+def identity(config: RunConfig) -> dict:
+    """What makes a run the run it is, as JSON data: its ``[run]``, ``[loop]`` and ``[explore]``
+    tables, its task's and its learner's, and ``[upa]`` for an RF task. A resume must find these
+    unchanged; the other tables (another task's, ``[daemon]``'s) may differ, e.g. a newer
+    version's default for a task the run does not do."""
+    keep = {"run", "loop", "explore", config.run.task, config.run.learner}
+    if config.run.task in RF_TASKS:
+        keep.add("upa")
+    return {k: v for k, v in json.loads(json.dumps(config.to_json())).items() if k in keep}
 
 
 def _first_difference(a: object, b: object, where: str = "") -> str:
@@ -352,8 +364,7 @@ def build(
                 # (absent from an older run's record) takes its default, as that run had it
                 stored = from_mapping(RunConfig, store.run_info()["config"],
                                       str(directory.db_path))
-                before = json.loads(json.dumps(stored.to_json()))
-                now = json.loads(json.dumps(config.to_json()))
+                before, now = identity(stored), identity(config)
                 if before != now:
                     raise ConfigError(f"{directory.path}: cannot resume with another configuration:"
                                       f" {_first_difference(before, now)}")

@@ -3,6 +3,7 @@ JSON, files that follow the umask. Real SQLite files, real subprocesses and sign
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -15,10 +16,14 @@ from pathlib import Path
 
 import pytest
 
+from robotctl.build import build
 from robotctl.checkpoint import read_extra
 from robotctl.cli import main
+from robotctl.config import RunConfig, RunSpec
+from robotctl.errors import ConfigError
 from robotctl.learners import load_checkpoint
 from robotctl.store import RunStore
+from robotctl.tasks import CentreConfig
 
 REPO = Path(__file__).resolve().parents[1]
 # a cheap learner (8 replays, not 128): these tests are about the files, not learning
@@ -153,6 +158,32 @@ def test_a_run_recorded_before_a_table_or_key_existed_still_resumes(tmp_path, ca
     capsys.readouterr()
     assert main(["sim", "--out", str(out), "--resume"]) == 0, capsys.readouterr().err
     assert len(strict_json(out / "summary.json")["episodes"]) == 3
+
+
+def test_a_resume_compares_the_tables_the_run_uses_and_only_those(tmp_path):
+    # the daemon resumes with its config file and this version's defaults: a default changed
+    # in a table the run does not use (another task's) must not stop it; one it uses must
+    config = RunConfig(run=RunSpec(episodes=1, eval_episodes=0),
+                       centre=CentreConfig(steps_per_episode=5))
+    out = tmp_path / "run"
+    with build(config, out=out) as run:
+        run.execute()
+
+    def stored_with(table: str, key: str, value: float) -> None:
+        with sqlite3.connect(out / "run.db") as db:
+            stored = json.loads(db.execute("SELECT config FROM runs").fetchone()[0])
+            stored[table][key] = value
+            db.execute("UPDATE runs SET config = ?", (json.dumps(stored),))
+
+    stored_with("wall", "forward_m", 0.03)  # an older version's wall task
+    stored_with("daemon", "checkpoint_every", 7)
+    longer = dataclasses.replace(config, run=dataclasses.replace(config.run, episodes=2))
+    stored_with("run", "episodes", 2)
+    with build(longer, out=out, resume=True) as run:
+        assert len(run.execute()["episodes"]) == 2
+    stored_with("wirefit", "lr", 0.5)  # the learner's own table: another run
+    with pytest.raises(ConfigError, match=r"another configuration: wirefit\.lr \(0\.5 there"):
+        build(longer, out=out, resume=True)
 
 
 def test_every_file_a_run_writes_is_strict_json_and_follows_the_umask(tmp_path):
