@@ -4,7 +4,9 @@ Each sensor sits on the body's edge at ``angle`` (rad, CCW from the robot's forw
 looks outward along it. It sees the nearest wall or obstacle within its cone: along ``rays`` rays
 spread over the cone, or a shape's nearest point when that lies inside the cone (so thin pins do
 not hide between rays); the distance ``d`` from the body's edge gives the reading, in the robot's
-10-bit units::
+10-bit units (the cone is KiKS's, 120 deg seen by seven rays: its model of the real sensors'
+field of view, fitted to a real Khepera's readings; narrower cones leave 8 mm pins 10-16 mm
+from the body, between two sensors, unseen)::
 
     v(d) = baseline + (1023 - baseline) * clip((range - d) / (range - saturation), 0, 1) ** 2
 
@@ -44,8 +46,8 @@ class IRSpec:
     angles_deg: tuple[float, ...] = KHEPERA_ANGLES_DEG
     range_m: float = 0.05
     saturation_m: float = 0.005
-    cone_deg: float = 60.0
-    rays: int = 5
+    cone_deg: float = 120.0
+    rays: int = 7
     baseline: float = 20.0
     noise_std: float = 8.0
 

@@ -16,6 +16,7 @@ from robotctl.reward.expression import EstimatorSpec, RewardConfig
 from robotctl.store import RunStore
 from robotctl.tasks import ObstacleConfig, ObstacleTask, WallConfig, WallTask
 from sim_backend.scenarios import SCENARIOS
+from sim_backend.sensors import KHEPERA_ANGLES_DEG
 
 
 def test_khepera_reads_eight_ir_values_in_10_bit_units_and_has_no_camera():
@@ -49,7 +50,23 @@ def test_the_sensor_facing_an_obstacle_reads_high(bearing, sensors):
         d.place((x, y, heading))
         p = np.array(d.read().proximity)
         assert p[list(sensors)].min() > 500
-        assert np.delete(p, list(sensors)).max() < 200
+        facing = math.degrees(bearing)
+        away = [i for i, a in enumerate(KHEPERA_ANGLES_DEG)
+                if abs(math.remainder(a - facing, 360.0)) > 90]
+        assert p[away].max() < 200, "sensors turned away from it read nothing"
+
+
+@pytest.mark.parametrize("gap_m", [0.005, 0.010, 0.016])
+def test_a_pin_between_two_sensors_near_the_body_is_seen(gap_m):
+    # the constrained arena's 8 mm pin at (0.2, 0.1), 65 deg right of the heading: between the
+    # right (-90) and front-right (-45) sensors, where 60 deg cones saw nothing
+    with open_driver("sim://constrained?seed=0") as d:
+        r, heading, bearing = 0.004 + 0.0275 + gap_m, math.pi / 2, math.radians(-65)
+        d.place((0.2 - r * math.cos(heading + bearing), 0.1 - r * math.sin(heading + bearing),
+                 heading))
+        p = d.read().proximity
+        assert min(p[4], p[5]) > 300
+        assert max(p[:4]) < 80
 
 
 def test_bumps_are_counted_and_free_driving_is_not():
