@@ -39,6 +39,8 @@ learning (Harmon & Baird, as Gaskett uses it, time step 1) with the wires holdin
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
@@ -57,7 +59,11 @@ OPTIMIZERS = ("adam", "momentum")
 
 # Adam's second-moment decay and the floor of its denominator (Kingma & Ba's defaults).
 _ADAM_BETA2 = 0.999
-_ADAM_EPS = 1e-8
+_ADAM_EPS = np.float64(1e-8)
+
+# Scalars of the update's ufunc calls as numpy floats: numpy converts a Python float anew at each
+# call, which costs about as much as the call itself on these small arrays.
+_ZERO, _ONE, _MINUS_TWO = np.float64(0.0), np.float64(1.0), np.float64(-2.0)
 
 # Output weights start this much smaller than Glorot, so every state starts with the spread
 # wire layout of the output biases (field notes: wires spread over the action space mattered).
@@ -158,7 +164,10 @@ def _bounds(low: tuple[float, ...], high: tuple[float, ...], dim: int) -> tuple[
 
 def wire_q(u: np.ndarray, q: np.ndarray, actions: np.ndarray, c: float, eps: float) -> np.ndarray:
     """Interpolated Q (eqs. 15-18). ``u`` (..., n, d), ``q`` (..., n), ``actions`` (..., d)."""
-    w = 1.0 / _dist(u, q, actions, c, eps)[1]
+    lead = np.broadcast_shapes(u.shape[:-2], q.shape[:-1], actions.shape[:-1])
+    dist = _Interpolation(lead, *u.shape[-2:]).dist(u, q, q.max(-1, keepdims=True), actions, c,
+                                                     eps)
+    w = 1.0 / dist
     return (w * q).sum(-1) / w.sum(-1)
 
 
@@ -171,37 +180,85 @@ def wire_q_grad(
     ``qmax_grad``: "exact" adds the dependence of every ``dist_i`` on ``q_max`` to the best
     wire's gradient; "skip" sets the best wire's ``dQ/dq`` to zero.
     """
-    diff, dist = _dist(u, q, actions, c, eps)
-    w = 1.0 / dist
-    norm = w.sum(-1, keepdims=True)
-    value = (w * q).sum(-1, keepdims=True) / norm
-    g_dist = (value - q) * w * w / norm  # dQ/d dist_i
-    dq = w / norm - c * g_dist
-    best = np.arange(q.shape[-1]) == q.argmax(-1)[..., None]
-    if qmax_grad == "exact":
-        dq += best * (c * g_dist.sum(-1, keepdims=True))
-    else:
-        dq = np.where(best, 0.0, dq)
-    du = -2.0 * diff * g_dist[..., None]
+    lead = np.broadcast_shapes(u.shape[:-2], q.shape[:-1], actions.shape[:-1])
+    work = _Interpolation(lead, *u.shape[-2:])
+    dq, du = np.empty((*lead, u.shape[-2])), np.empty((*lead, *u.shape[-2:]))
+    best = q.argmax(-1, keepdims=True)
+    value = work.grad(u, q, q.max(-1, keepdims=True), best, actions, c, eps, qmax_grad, dq, du)
     return value[..., 0], dq, du
 
 
 def td_target(
-    r: np.ndarray, done: np.ndarray, v: np.ndarray, v_next: np.ndarray, cfg: WireFitConfig
+    r: np.ndarray, done: np.ndarray, v: np.ndarray, v_next: np.ndarray, cfg: WireFitConfig,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Learning target per row: ``r + gamma v_next`` (Q-learning) or the advantage-learning
     ``v + (r + gamma v_next - v) / k``; ``v_next`` counts 0 where ``done``. ``v``, ``v_next``:
-    the best wire's value in the state and the next state."""
-    future = r + np.where(done, 0.0, cfg.gamma * v_next)
-    if cfg.target == "q":
-        return future
-    return v + (future - v) / cfg.advantage_k
+    the best wire's value in the state and the next state. ``out``: where to write it."""
+    out = np.multiply(v_next, np.float64(cfg.gamma), out=out)
+    np.copyto(out, _ZERO, where=done)
+    out += r
+    if cfg.target == "advantage":
+        out -= v
+        out /= np.float64(cfg.advantage_k)
+        out += v
+    return out
 
 
-def _dist(u, q, actions, c, eps):
-    diff = actions[..., None, :] - u
-    dist = (diff * diff).sum(-1) + c * (q.max(-1, keepdims=True) - q) + eps
-    return diff, dist
+class _Interpolation:
+    """Preallocated arrays for the interpolator's gradient on wires of shape ``lead + (n, d)``."""
+
+    def __init__(self, lead: tuple[int, ...], n: int, d: int) -> None:
+        self.diff, self.sq = np.empty((*lead, n, d)), np.empty((*lead, n, d))
+        self.w, self.g, self.tmp = np.empty((*lead, n)), np.empty((*lead, n)), np.empty((*lead, n))
+        self.norm, self.value, self.gsum = (np.empty((*lead, 1)) for _ in range(3))
+        self.best = np.empty((*lead, n), dtype=bool)
+        self.g_column = self.g[..., None]
+        self.wires = np.arange(n)
+
+    def dist(self, u: np.ndarray, q: np.ndarray, qmax: np.ndarray, actions: np.ndarray, c: float,
+             eps: float) -> np.ndarray:
+        """``dist_i`` (eq. 18, returned in ``self.w``) and ``a - u_i`` (in ``self.diff``) for
+        ``qmax`` (..., 1), the best wire's value."""
+        np.subtract(actions[..., None, :], u, out=self.diff)
+        np.multiply(self.diff, self.diff, out=self.sq)
+        np.add.reduce(self.sq, axis=-1, out=self.w)
+        np.subtract(qmax, q, out=self.tmp)
+        self.tmp *= c
+        self.w += self.tmp
+        self.w += eps
+        return self.w
+
+    def grad(self, u: np.ndarray, q: np.ndarray, qmax: np.ndarray, best: np.ndarray,
+             actions: np.ndarray, c: float, eps: float, qmax_grad: str, dq: np.ndarray,
+             du: np.ndarray) -> np.ndarray:
+        """Write ``dQ/dq`` into ``dq`` and ``dQ/du`` into ``du`` (see :func:`wire_q_grad`);
+        return ``Q`` (..., 1). ``qmax`` (..., 1) and ``best`` (..., 1), the best wire's value
+        and index."""
+        w = self.dist(u, q, qmax, actions, c, eps)
+        diff, g, tmp, norm, value = self.diff, self.g, self.tmp, self.norm, self.value
+        np.divide(_ONE, w, out=w)  # the weights 1 / dist_i
+        np.add.reduce(w, axis=-1, keepdims=True, out=norm)
+        np.multiply(w, q, out=tmp)
+        np.add.reduce(tmp, axis=-1, keepdims=True, out=value)
+        value /= norm
+        np.subtract(value, q, out=g)  # g: dQ/d dist_i
+        g *= w
+        g *= w
+        g /= norm
+        np.divide(w, norm, out=dq)
+        np.multiply(g, c, out=tmp)
+        dq -= tmp
+        np.equal(self.wires, best, out=self.best)
+        if qmax_grad == "exact":
+            np.add.reduce(g, axis=-1, keepdims=True, out=self.gsum)
+            self.gsum *= c
+            np.add(dq, self.gsum, out=dq, where=self.best)
+        else:
+            np.copyto(dq, _ZERO, where=self.best)
+        np.multiply(diff, _MINUS_TWO, out=du)
+        du *= self.g_column
+        return value
 
 
 class WireNet:
@@ -235,6 +292,7 @@ class WireNet:
         if self.theta.shape != (size,):
             raise ValueError(f"theta has shape {self.theta.shape}, expected ({size},)")
         self.layers = self.views(self.theta)
+        self._transposed = [(w.T, b) for w, b in self.layers]
 
     def views(self, flat: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """``(W, b)`` views into ``flat`` (theta, a gradient, a velocity) per layer."""
@@ -261,18 +319,36 @@ class WireNet:
 
     def forward(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         """Wires for ``states`` (B, state_dim): ``u`` (B, n, d), ``q`` (B, n), layer inputs."""
-        a = (states - self._mid) * self._scale
-        acts = [a]
-        relu = self.activation == "relu"
-        for w, b in self.layers[:-1]:
-            z = a @ w.T + b
-            a = np.maximum(z, 0.0, out=z) if relu else np.tanh(z, out=z)
-            acts.append(a)
-        w, b = self.layers[-1]
-        out = a @ w.T + b
+        a = self.normalise(states)
+        outs = [np.empty((len(a), size)) for size in self.sizes[1:]]
+        out = self.propagate(a, outs, [np.zeros_like(z) for z in outs[:-1]])
         nd = self.n_wires * self.action_dim
         u = np.tanh(out[:, :nd]).reshape(len(states), self.n_wires, self.action_dim)
-        return u, out[:, nd:], acts
+        return u, out[:, nd:], [a, *outs[:-1]]
+
+    def normalise(self, states: np.ndarray) -> np.ndarray:
+        """States mapped from [low, high] to [-1, 1], the network's input (a new array)."""
+        a = states - self._mid
+        a *= self._scale
+        return a
+
+    def propagate(self, a: np.ndarray, outs: list[np.ndarray], zeros: list[np.ndarray]
+                  ) -> np.ndarray:
+        """The output layer's pre-activations (B, n * (d + 1)) for normalised states ``a``
+        (B, state_dim); layer ``i``'s output is written into ``outs[i]`` (B, sizes[i + 1]).
+        ``zeros``: arrays of zeros like the hidden layers' outputs (numpy's maximum against
+        an array is three times faster than against a scalar)."""
+        relu = self.activation == "relu"
+        for i, ((w_t, b), z) in enumerate(zip(self._transposed, outs, strict=True)):
+            np.dot(a, w_t, out=z)
+            z += b
+            if i < len(zeros):
+                if relu:
+                    np.maximum(z, zeros[i], out=z)
+                else:
+                    np.tanh(z, out=z)
+            a = z
+        return a
 
     def backward(
         self,
@@ -287,14 +363,39 @@ class WireNet:
         ``du`` (B, n, d) and ``dq`` (B, n) are dL/du and dL/dq; ``acts`` from :meth:`forward`.
         """
         g = np.concatenate([(du * (1.0 - u * u)).reshape(len(dq), -1), dq], axis=1)
+        self.backpropagate(g, acts, grads, self.hidden_buffers(len(dq)))
+
+    def hidden_buffers(self, rows: int) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Arrays for :meth:`backpropagate`: per hidden layer, its gradient and its units'
+        derivative on ``rows`` samples."""
+        deriv = bool if self.activation == "relu" else float
+        return [(np.empty((rows, h)), np.empty((rows, h), dtype=deriv)) for h in self.hidden]
+
+    def backpropagate(
+        self,
+        g: np.ndarray,
+        acts: list[np.ndarray],
+        grads: list[tuple[np.ndarray, np.ndarray]],
+        hidden: list[tuple[np.ndarray, np.ndarray]],
+    ) -> None:
+        """Write dL/dtheta into ``grads`` from ``g`` (B, n * (d + 1)), dL/d(output layer
+        pre-activations); ``acts``: the layer inputs; ``hidden``: :meth:`hidden_buffers`."""
         relu = self.activation == "relu"
         for i in range(len(self.layers) - 1, -1, -1):
             gw, gb = grads[i]
-            np.matmul(g.T, acts[i], out=gw)
-            g.sum(0, out=gb)
+            np.dot(g.T, acts[i], out=gw)
+            np.add.reduce(g, axis=0, out=gb)
             if i:
+                below, deriv = hidden[i - 1]
+                np.dot(g, self.layers[i][0], out=below)
                 a = acts[i]
-                g = (g @ self.layers[i][0]) * ((a > 0) if relu else (1.0 - a * a))
+                if relu:
+                    np.greater(a, _ZERO, out=deriv)
+                else:
+                    np.multiply(a, a, out=deriv)
+                    np.subtract(_ONE, deriv, out=deriv)
+                below *= deriv
+                g = below
 
     def initialise(self, rng: np.random.Generator, spread: float, q_init: float) -> None:
         """Glorot-uniform weights, zero hidden biases, wire actions spread, values ``q_init``."""
@@ -351,6 +452,40 @@ class WireFitPolicy:
         return wire_q(u, q, np.asarray(actions, dtype=float), self._c, self._eps)
 
 
+@functools.cache
+def _chunk_order(rows: int, batch_size: int) -> np.ndarray:
+    """Row order that puts, for each chunk of ``batch_size``, its ``m`` states (rows ``j`` to
+    ``j + m`` of ``rows`` states) before its next states (the same rows after them)."""
+    order = []
+    for j in range(0, rows, batch_size):
+        chunk = list(range(j, min(j + batch_size, rows)))
+        order += chunk + [rows + i for i in chunk]
+    return np.array(order)
+
+
+class _Update:
+    """Preallocated arrays for one update on ``m`` transitions. Contiguous ones where ufuncs
+    run several times: on a strided view numpy loops row by row."""
+
+    def __init__(self, net: WireNet, m: int) -> None:
+        n, d = net.n_wires, net.action_dim
+        self.outs = [np.empty((2 * m, size)) for size in net.sizes[1:]]
+        self.zeros = [np.zeros_like(z) for z in self.outs[:-1]]
+        self.acts = [z[:m] for z in self.outs[:-1]]  # hidden layers' outputs for the states
+        self.hidden = net.hidden_buffers(m)
+        self.v, self.best = np.empty(2 * m), np.empty(m, dtype=np.intp)
+        self.v_column, self.best_column = self.v[:m, None], self.best[:, None]
+        self.u, self.uu = np.empty((m, n, d)), np.empty((m, n, d))
+        self.u_flat = self.u.reshape(m, n * d)
+        self.target, self.err = np.empty(m), np.empty((m, 1))
+        self.target_column, self.err_column = self.target[:, None], self.err[..., None]
+        self.v_states, self.v_next = self.v[:m], self.v[m:]
+        self.du, self.dq = np.empty((m, n, d)), np.empty((m, n))
+        self.g = np.empty((m, n * (d + 1)))  # dL/d(output layer): wire actions', then values'
+        self.g_u, self.g_q = self.g[:, : n * d].reshape(m, n, d), self.g[:, n * d :]
+        self.interpolation = _Interpolation((m,), n, d)
+
+
 class WireFitLearner(Learner):
     """Wire fitting trained by back-propagation (Adam or momentum SGD) with replay (persistent
     excitation).
@@ -375,34 +510,45 @@ class WireFitLearner(Learner):
         self.net = WireNet(state_dim, action_dim, cfg.hidden, cfg.n_wires, low, high,
                            activation=cfg.activation)
         self.net.initialise(self.rng, cfg.wire_spread, cfg.q_init)
-        self.velocity = np.zeros_like(self.net.theta)  # momentum SGD's velocity, Adam's mean
-        self.second_moment = np.zeros_like(self.net.theta)  # Adam's mean squared gradient
-        self._grad = np.zeros_like(self.net.theta)
+        # momentum SGD's velocity or Adam's mean, and Adam's mean squared gradient: rows of one
+        # array (and the gradient and its square), so that Adam updates both in one call
+        self._moments = np.zeros((2, len(self.net.theta)))
+        self.velocity, self.second_moment = self._moments
+        self._grad_and_square = np.zeros((2, len(self.net.theta)))
+        self._grad = self._grad_and_square[0]
         self._grad_views = self.net.views(self._grad)
+        # full rows, not a column to broadcast: numpy is twice as fast without broadcasting
+        self._adam_decay = np.repeat([[cfg.momentum], [_ADAM_BETA2]], len(self.net.theta), 1)
+        self._adam_gain = 1.0 - self._adam_decay
+        self._c, self._eps = np.float64(cfg.smoothing), np.float64(cfg.eps)
+        self._momentum, self._lr = np.float64(cfg.momentum), np.float64(cfg.lr)
+        self._work: dict[int, _Update] = {}  # per chunk size
         self.replay = ReplayBuffer(cfg.replay_capacity, state_dim, action_dim)
         self.updates = 0
 
     def learn(self, experience: Experience) -> None:
         """Learn the new transition, then re-present ``config.replay`` past ones."""
-        cfg, buf = self.config, self.replay
+        cfg, buf, net = self.config, self.replay, self.net
         s = np.asarray(experience.state, dtype=float).reshape(1, self.state_dim)
         a = np.asarray(experience.action, dtype=float).reshape(1, self.action_dim)
         s2 = np.asarray(experience.next_state, dtype=float).reshape(1, self.state_dim)
         r = np.array([float(experience.reward)])
         done = np.array([bool(experience.done)])
         idx = buf.pick(cfg.replay, cfg.replay_mode, self.rng)
-        batch = (
-            np.concatenate([s, buf.states[idx]]),
-            np.concatenate([a, buf.actions[idx]]),
-            np.concatenate([r, buf.rewards[idx]]),
-            np.concatenate([s2, buf.next_states[idx]]),
-            np.concatenate([done, buf.dones[idx]]),
-        )
+        rows = len(idx) + 1
+        # chunk j's states then its next states, contiguous: each update propagates both at once
+        states = np.concatenate([s, buf.states[idx], s2, buf.next_states[idx]])
+        x = net.normalise(states[_chunk_order(rows, cfg.batch_size)])
+        actions = np.concatenate([a, buf.actions[idx]])
+        rewards = np.concatenate([r, buf.rewards[idx]])
+        dones = np.concatenate([done, buf.dones[idx]])
         with np.errstate(over="ignore", invalid="ignore"):  # divergence is checked below
-            for j in range(0, len(idx) + 1, cfg.batch_size):
-                k = slice(j, j + cfg.batch_size)
+            for j in range(0, rows, cfg.batch_size):
+                m = min(cfg.batch_size, rows - j)
+                work = self._work.get(m) or self._work.setdefault(m, _Update(net, m))
+                k = slice(j, j + m)
                 for _ in range(cfg.backprop_iters):
-                    self._update(*(x[k] for x in batch))
+                    self._update(work, x[2 * j : 2 * (j + m)], actions[k], rewards[k], dones[k])
         if not np.isfinite(self.net.theta).all():
             raise DivergedError(
                 f"wire fitting diverged at update {self.updates}: its weights are no longer "
@@ -410,35 +556,48 @@ class WireFitLearner(Learner):
                 "raise advantage_k")
         buf.add(s[0], a[0], r[0], s2[0], done[0])
 
-    def _update(self, s, a, r, s2, done) -> None:
-        """One optimizer step on the summed loss 1/2 (Q(s, a) - target)^2 over the rows."""
-        cfg, n = self.config, len(s)
-        u_all, q_all, acts = self.net.forward(np.concatenate([s, s2]))
-        u, q = u_all[:n], q_all[:n]
-        target = td_target(r, done, q.max(1), q_all[n:].max(1), cfg)
-        value, dq, du = wire_q_grad(u, q, a, cfg.smoothing, cfg.eps, cfg.qmax_grad)
-        err = (value - target)[:, None]
-        self.net.backward([x[:n] for x in acts], u, du * err[..., None], dq * err, self._grad_views)
+    def _update(self, work: _Update, x: np.ndarray, a: np.ndarray, r: np.ndarray,
+                done: np.ndarray) -> None:
+        """One optimizer step on the summed loss 1/2 (Q(s, a) - target)^2 over the ``m`` rows:
+        ``x`` (2m, state_dim) holds the normalised states then next states."""
+        cfg, net, w = self.config, self.net, work
+        m, nd = len(a), net.n_wires * net.action_dim
+        out = net.propagate(x, w.outs, w.zeros)
+        np.maximum.reduce(out[:, nd:], axis=1, out=w.v)  # V(s) then V(s')
+        q = out[:m, nd:]
+        q.argmax(1, out=w.best)
+        np.tanh(out[:m, :nd], out=w.u_flat)
+        td_target(r, done, w.v_states, w.v_next, cfg, out=w.target)
+        value = w.interpolation.grad(w.u, q, w.v_column, w.best_column, a, self._c, self._eps,
+                                     cfg.qmax_grad, w.dq, w.du)
+        err = np.subtract(value, w.target_column, out=w.err)
+        w.du *= w.err_column
+        np.multiply(w.dq, err, out=w.g_q)
+        np.multiply(w.u, w.u, out=w.uu)
+        np.subtract(_ONE, w.uu, out=w.uu)
+        np.multiply(w.du, w.uu, out=w.g_u)  # through the wire actions' tanh
+        net.backpropagate(w.g, [x[:m], *w.acts], self._grad_views, w.hidden)
         self.updates += 1
         g = self._grad
         if cfg.optimizer == "momentum":
-            self.velocity *= cfg.momentum
-            g *= cfg.lr
+            self.velocity *= self._momentum
+            g *= self._lr
             self.velocity -= g
             self.net.theta += self.velocity
             return
         b1, t = cfg.momentum, self.updates
-        self.velocity *= b1
-        self.velocity += (1.0 - b1) * g
-        g *= g
-        self.second_moment *= _ADAM_BETA2
-        self.second_moment += (1.0 - _ADAM_BETA2) * g
-        step = cfg.lr * np.sqrt(1.0 - _ADAM_BETA2**t) / (1.0 - b1**t)
-        np.sqrt(self.second_moment, out=g)
-        g += _ADAM_EPS
-        np.divide(self.velocity, g, out=g)
-        g *= step
-        self.net.theta -= g
+        g2 = self._grad_and_square
+        np.multiply(g, g, out=g2[1])
+        g2 *= self._adam_gain  # (1 - beta1) g, (1 - beta2) g^2
+        self._moments *= self._adam_decay
+        self._moments += g2
+        step = np.float64(cfg.lr * math.sqrt(1.0 - _ADAM_BETA2**t) / (1.0 - b1**t))
+        d = g2[1]
+        np.sqrt(self.second_moment, out=d)
+        d += _ADAM_EPS
+        np.divide(self.velocity, d, out=d)
+        d *= step
+        self.net.theta -= d
 
     def snapshot(self) -> WireFitPolicy:
         """An independent frozen copy (the weights are copied, ~2,000 floats by default)."""
