@@ -473,8 +473,12 @@ class _Update:
         self.zeros = [np.zeros_like(z) for z in self.outs[:-1]]
         self.acts = [z[:m] for z in self.outs[:-1]]  # hidden layers' outputs for the states
         self.hidden = net.hidden_buffers(m)
-        self.v, self.best = np.empty(2 * m), np.empty(m, dtype=np.intp)
-        self.v_column, self.best_column = self.v[:m, None], self.best[:, None]
+        self.q = np.empty((2 * m, n))
+        self.q_flat, self.q_states = self.q.reshape(-1), self.q[:m]
+        self.best, self.flat_best = np.empty(2 * m, dtype=np.intp), np.empty(2 * m, dtype=np.intp)
+        self.row_starts = np.arange(2 * m) * n
+        self.v = np.empty(2 * m)
+        self.v_column, self.best_column = self.v[:m, None], self.best[:m, None]
         self.u, self.uu = np.empty((m, n, d)), np.empty((m, n, d))
         self.u_flat = self.u.reshape(m, n * d)
         self.target, self.err = np.empty(m), np.empty((m, 1))
@@ -563,13 +567,14 @@ class WireFitLearner(Learner):
         cfg, net, w = self.config, self.net, work
         m, nd = len(a), net.n_wires * net.action_dim
         out = net.propagate(x, w.outs, w.zeros)
-        np.maximum.reduce(out[:, nd:], axis=1, out=w.v)  # V(s) then V(s')
-        q = out[:m, nd:]
-        q.argmax(1, out=w.best)
+        np.copyto(w.q, out[:, nd:])  # the wire values of the states, then of the next states
+        w.q.argmax(1, out=w.best)
+        np.add(w.best, w.row_starts, out=w.flat_best)
+        np.take(w.q_flat, w.flat_best, out=w.v)  # V(s) then V(s'): faster than a max
         np.tanh(out[:m, :nd], out=w.u_flat)
         td_target(r, done, w.v_states, w.v_next, cfg, out=w.target)
-        value = w.interpolation.grad(w.u, q, w.v_column, w.best_column, a, self._c, self._eps,
-                                     cfg.qmax_grad, w.dq, w.du)
+        value = w.interpolation.grad(w.u, w.q_states, w.v_column, w.best_column, a, self._c,
+                                     self._eps, cfg.qmax_grad, w.dq, w.du)
         err = np.subtract(value, w.target_column, out=w.err)
         w.du *= w.err_column
         np.multiply(w.dq, err, out=w.g_q)
