@@ -570,7 +570,7 @@ class WireFitLearner(Learner):
         np.copyto(w.q, out[:, nd:])  # the wire values of the states, then of the next states
         w.q.argmax(1, out=w.best)
         np.add(w.best, w.row_starts, out=w.flat_best)
-        np.take(w.q_flat, w.flat_best, out=w.v)  # V(s) then V(s'): faster than a max
+        w.q_flat.take(w.flat_best, out=w.v)  # V(s) then V(s'): faster than a max
         np.tanh(out[:m, :nd], out=w.u_flat)
         td_target(r, done, w.v_states, w.v_next, cfg, out=w.target)
         value = w.interpolation.grad(w.u, w.q_states, w.v_column, w.best_column, a, self._c,
