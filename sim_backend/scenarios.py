@@ -3,15 +3,19 @@ IR sensors for each task.
 
 Thymio scenarios (``centre``, ``colours``) have a ceiling and an upward camera; the corridor
 scenarios (``corridor``, ``corridor-obstacles``) a Thymio with a laser range finder in an office
-course of walls; Khepera scenarios (``obstacle``, ``constrained``, ``wall``) have IR proximity
-sensors and no camera:
+course of walls; Khepera scenarios (``obstacle``, ``constrained``, ``wall``, ``circle``) have IR
+proximity sensors and no camera:
 
 * ``obstacle``: a 0.8 m x 0.8 m open arena with six round obstacles (25-40 mm) and a block;
 * ``constrained``: the seed's test arena (its fig. 5.10): a 0.3 m x 0.3 m square, a seventh of
   ``obstacle``'s free surface, with two 8 mm pins 0.1 m from two sides and 0.14 m apart, so
   the robot (55 mm) passes between them and between a pin and the wall;
 * ``wall``: a wall-following course, a 0.9 m x 0.6 m room whose walls have two bays and a
-  corner block to follow around (starts by the wall, which is on the robot's right).
+  corner block to follow around (starts by the wall, which is on the robot's right);
+* ``circle``: the seed's wall-following test arena of fig. 5.14 (left), a round room 0.5 m
+  across (a 48-sided polygon, sides of 33 mm, within 0.5 mm of the circle) in a 0.6 m square:
+  the robot 15 mm from the wall turns about 4 deg per 15 mm move to follow it (starts by the
+  wall, on the robot's right: counter-clockwise).
 """
 
 from __future__ import annotations
@@ -99,6 +103,29 @@ SCENARIOS: dict[str, Scenario] = {
 }
 
 _PINS = (((0.1, 0.2), 0.004), ((0.2, 0.1), 0.004))
+_ROUND_ROOM = ((0.3, 0.3), 0.25)  # the circle scenario's wall: centre (m, m), radius (m)
+
+
+def _round_room(centre: tuple[float, float], radius_m: float, sides: int = 48
+                ) -> tuple[Wall, ...]:
+    """A circle's wall as ``sides`` straight walls between points on it."""
+    (cx, cy), r = centre, radius_m
+    points = [(cx + r * math.cos(2 * math.pi * k / sides),
+               cy + r * math.sin(2 * math.pi * k / sides)) for k in range(sides)]
+    return tuple(zip(points, points[1:] + points[:1], strict=True))
+
+
+def _round_room_starts(centre: tuple[float, float], radius_m: float, inset_m: float,
+                       marks: int = 4) -> tuple[tuple[float, float, float], ...]:
+    """``marks`` poses whose centre is ``inset_m`` inside a round wall's centre line, facing
+    along it counter-clockwise (the wall on the robot's right)."""
+    (cx, cy), d = centre, radius_m - inset_m
+    return tuple((cx + d * math.cos(a), cy + d * math.sin(a), a + math.pi / 2)
+                 for a in (2 * math.pi * k / marks for k in range(marks)))
+
+
+# 15 mm between the body and the wall (5 mm half-thick), as on the wall course
+_CIRCLE_STARTS = _round_room_starts(*_ROUND_ROOM, 0.005 + KHEPERA2.radius_m + 0.015)
 
 SCENARIOS.update({
     "obstacle": Scenario(
@@ -123,5 +150,10 @@ SCENARIOS.update({
         # 15 mm from a wall, facing along it with the wall on the right (counter-clockwise)
         starts=((0.12, 0.048, 0.0), (0.852, 0.25, math.pi / 2), (0.5, 0.552, math.pi),
                 (0.048, 0.35, -math.pi / 2)),
+    ),
+    "circle": Scenario(
+        robot=KHEPERA2, width_m=0.6, height_m=0.6, patches=(), camera=None,
+        start=_CIRCLE_STARTS[0], wall_radius_m=0.005, ir=IRSpec(),
+        walls=_round_room(*_ROUND_ROOM), starts=_CIRCLE_STARTS,
     ),
 })

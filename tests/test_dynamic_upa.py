@@ -11,6 +11,7 @@ from robotctl.build import build
 from robotctl.cli import main
 from robotctl.config import RunConfig, RunSpec
 from robotctl.errors import ConfigError
+from robotctl.reward import experiments
 from robotctl.reward.experiments import obstacle_avoidance, wall_following
 from robotctl.reward.tuning import UPAConfig
 from robotctl.tasks import ObstacleConfig
@@ -45,9 +46,16 @@ def test_dynamic_upa_needs_an_rf_task_and_is_not_resumable(tmp_path):
         build(config(), out=tmp_path / "run", resume=True)
 
 
-def test_the_experiments_report_the_issues_json_shapes():
+def test_the_experiments_report_the_issues_json_shapes(monkeypatch):
     tiny = dict(runs=1, seed=0, episodes=1, test_moves=8, steps_per_episode=8)
-    wall = wall_following(**tiny)
+    tested_in = []
+    real = experiments.build_env
+    monkeypatch.setattr(experiments, "build_env",
+                        lambda config: tested_in.append(config.run.driver) or real(config))
+    wall = wall_following(**tiny, targets=(0.3, 0.3))
+    assert tested_in == ["sim://circle?seed=0"] * 2, "trained on the course, tested by the circle"
+    assert wall["test_arena"] == "circle"
+    assert (wall["dynamic_upa"]["p_plus"], wall["dynamic_upa"]["p_minus"]) == (0.3, 0.3)
     for variant in ("plain", "dynamic_upa"):
         assert wall[variant]["runs"] == 1 and wall[variant]["acceptable"] in (0, 1)
         assert wall[variant]["details"][0]["test_moves"] == 8
@@ -61,6 +69,8 @@ def test_the_experiments_report_the_issues_json_shapes():
 @pytest.mark.parametrize("argv, match", [
     (["--runs", "0"], "--runs: expected an integer >= 1"),
     (["--seed", "-1"], "--seed: expected an integer >= 0"),
+    (["--targets", "0.3"], "--targets: expected two numbers P_PLUS,P_MINUS, got '0.3'"),
+    (["--targets", "0.3,2"], "--targets: expected numbers in [0, 1]"),
 ])
 def test_experiment_errors_are_one_line(tmp_path, capsys, argv, match):
     assert main(["experiment", "wall-following", *argv, "--json",

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from drivers import DriverError, Sensors, open_driver
-from robotctl.build import build, stored_config
+from robotctl.build import build, build_env, stored_config
 from robotctl.config import RunConfig, RunSpec
 from robotctl.errors import ConfigError
+from robotctl.reward.experiments import acceptable
 from robotctl.reward.expression import EstimatorSpec, RewardConfig
 from robotctl.store import RunStore
 from robotctl.tasks import ObstacleConfig, ObstacleTask, WallConfig, WallTask
@@ -95,7 +96,7 @@ def test_odometry_comes_from_the_encoders():
         assert (x, y) != (0.4, 0.45)
 
 
-@pytest.mark.parametrize("name", ["obstacle", "constrained", "wall"])
+@pytest.mark.parametrize("name", ["obstacle", "constrained", "wall", "circle"])
 def test_free_poses_and_start_marks_are_free(name):
     with open_driver(f"sim://{name}") as d:
         w = d.world
@@ -106,6 +107,44 @@ def test_free_poses_and_start_marks_are_free(name):
             x, y, _ = d.scenario_pose(k)
             assert w.is_free(x, y, 0.005)
     assert all(r == 0.004 for _, r in SCENARIOS["constrained"].circles)
+
+
+def test_the_circle_is_a_round_wall_the_robot_starts_beside_on_its_right():
+    walls = np.array(SCENARIOS["circle"].walls).reshape(-1, 2)
+    assert np.hypot(*(walls - 0.3).T) == pytest.approx(0.25), "every corner on the circle"
+    with open_driver("sim://circle?seed=0") as d:
+        for k in range(4):
+            d.place(d.scenario_pose(k), seed=k)
+            x, y, _ = d.pose
+            assert math.hypot(x - 0.3, y - 0.3) == pytest.approx(0.25 - 0.005 - 0.0275 - 0.015)
+            ir = np.array(d.read().proximity) / 1023
+            assert ir[5] > 0.2 and ir[4] > 0.05, "the wall 15 mm off the right side"
+            assert max(ir[:3]) < 0.05, "nothing on the left or ahead"
+
+
+def right_wall_follower(s: np.ndarray) -> float:
+    """A hand-written right-wall follower on the task's action (positive: turn left)."""
+    front = max(s[2], s[3], 0.8 * s[1], 0.8 * s[4])
+    if front > 0.3:
+        return 1.0
+    if s[5] < 0.08 and s[4] < 0.08:
+        return -1.0
+    return float(np.clip(3.0 * (s[5] - 0.4) + 2.0 * s[4], -1, 1))
+
+
+def test_a_hand_written_follower_is_acceptable_by_the_circular_wall():
+    config = RunConfig(run=RunSpec(task="wall", driver="sim://circle?seed=3", seed=3))
+    with build_env(config) as env:
+        s, _ = env.reset(options={"evaluation": True})
+        s6, ds6 = [], []
+        for _ in range(150):
+            s, *_, info = env.step(np.array([right_wall_follower(s)]))
+            s6.append(info["right"])
+            ds6.append(info["dright"])
+        bumps = env.driver.simulation.collisions
+    assert acceptable(bumps, s6, ds6, theta_plus=0.3), (bumps, min(s6), np.mean(ds6))
+    assert not acceptable(bumps, [*s6, 0.02], ds6, 0.3), "losing the wall once is not"
+    assert not acceptable(1, s6, ds6, 0.3) and not acceptable(0, s6, ds6, 0.0)
 
 
 def reading(values):

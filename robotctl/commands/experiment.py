@@ -119,6 +119,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                        help="folder to keep every run's run directory in (default: none kept)")
         k.add_argument("--reflexes", action="store_true",
                        help="train with the RBF learner's two learning reflexes (default off)")
+        if name == "wall-following":
+            k.add_argument("--targets", default="0.4,0.2", metavar="P_PLUS,P_MINUS",
+                           help="Dynamic-UPA's target proportions of rewards and penalties "
+                           "(default 0.4,0.2; the seed's second group: 0.3,0.3)")
         k.set_defaults(_experiment=_khepera)
     m = sub.add_parser(
         "arm-bounds",
@@ -207,13 +211,20 @@ def _khepera(args: argparse.Namespace) -> int:
             raise ConfigError(f"{flag}: expected an integer >= 1, got {value}")
     if args.seed < 0:
         raise ConfigError(f"--seed: expected an integer >= 0, got {args.seed}")
+    extra = {}
+    if args.study == "wall-following":
+        targets = _numbers(args.targets, "--targets", 0.0, 1.0)
+        if len(targets) != 2:
+            raise ConfigError(f"--targets: expected two numbers P_PLUS,P_MINUS, got "
+                              f"{args.targets!r}")
+        extra["targets"] = tuple(targets)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     result = EXPERIMENTS[args.study](runs=args.runs, seed=args.seed, episodes=args.episodes,
                                      out=args.out, reflexes=args.reflexes,
                                      progress=lambda line: print(line, file=sys.stderr,
-                                                                 flush=True))
+                                                                 flush=True), **extra)
     result["wall_s"] = round(time.monotonic() - t0, 1)
     write_json(args.json, result)
     firsts = {}

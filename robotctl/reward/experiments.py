@@ -5,9 +5,11 @@
   arena and then tested greedily, as the seed's fig. 5.10, in the ``constrained`` one (a much
   smaller free surface and two 8 mm pins): collisions over ``test_moves`` greedy moves.
 * **Wall following**: the RBF learner with the RF's fixed parameters ("plain") against the same
-  with Dynamic-UPA (0.4 / 0.2), on the wall course; a run is *acceptable* when its greedy test
-  follows the right wall: no bump, the right sensor never loses the wall (``s6`` above
-  :data:`S6_ZERO`) and ``mean |d s6|`` at most :data:`DS6_FACTOR` times the final theta+.
+  with Dynamic-UPA (targets 0.4 / 0.2 by default), trained on the ``wall`` course and tested
+  greedily, as the seed's fig. 5.14 (left), by a circular wall (the ``circle`` scenario); a run
+  is *acceptable* (:func:`acceptable`) when its greedy test follows the right wall: no bump,
+  the right sensor never loses the wall (``s6`` above :data:`S6_ZERO`) and ``mean |d s6|`` at
+  most :data:`DS6_FACTOR` times the final theta+.
 
 Every run's training indicators are the seed's: collisions per iteration, the average
 estimator, the sum of reinforcements. Exploration: epsilon falling linearly from 0.5 to 0 over
@@ -17,7 +19,7 @@ the training episodes, random actions uniform.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +38,18 @@ S6_ZERO = 0.05
 DS6_FACTOR = 1.5
 """How far above theta+ the test's mean |d s6| may be and still count as "near" it."""
 STEPS_PER_EPISODE = 200
+WALL_TEST_SCENARIO = "circle"
+"""Where the wall-following test runs: the seed's round wall (fig. 5.14, left)."""
+
+
+def acceptable(collisions: int, s6: Sequence[float], ds6: Sequence[float],
+               theta_plus: float) -> bool:
+    """Whether a greedy wall-following test is the seed's acceptable behaviour: no bump
+    (``collisions``), the right sensor's normalised reading ``s6`` (per move) never below
+    :data:`S6_ZERO`, and its mean change ``|d s6|`` (per move) at most :data:`DS6_FACTOR`
+    times ``theta_plus``."""
+    return bool(collisions == 0 and min(s6) > S6_ZERO
+                and float(np.mean(ds6)) <= DS6_FACTOR * theta_plus)
 
 
 def _explore(episodes: int) -> ExploreConfig:
@@ -130,17 +144,19 @@ def obstacle_avoidance(*, runs: int, seed: int, episodes: int, test_moves: int =
 
 def wall_following(*, runs: int, seed: int, episodes: int, test_moves: int = 400,
                    steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
-                   reflexes: bool = False,
+                   reflexes: bool = False, targets: tuple[float, float] = (0.4, 0.2),
                    progress: Callable[[str], None] = lambda line: None) -> dict:
     """``{"plain": {"runs", "acceptable"}, "dynamic_upa": {"runs", "acceptable"}}`` with every
-    run's test figures (``reflexes``: train with the RBF learner's learning reflexes)."""
-    results = {}
+    run's test figures (``reflexes``: train with the RBF learner's learning reflexes;
+    ``targets``: Dynamic-UPA's p+ and p-)."""
+    p_plus, p_minus = targets
+    results = {"test_arena": WALL_TEST_SCENARIO}
     for name, dynamic in (("plain", False), ("dynamic_upa", True)):
         rows = []
         for k in range(runs):
             config = _config("wall", seed + k, episodes, test_moves, steps_per_episode, reflexes,
                              wall=WallConfig(steps_per_episode=steps_per_episode),
-                             upa=UPAConfig(p_plus=0.4, p_minus=0.2, dynamic=dynamic))
+                             upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=dynamic))
             s6: list[float] = []
             ds6: list[float] = []
 
@@ -149,15 +165,17 @@ def wall_following(*, runs: int, seed: int, episodes: int, test_moves: int = 400
                     s6.append(record.info["right"])
                     ds6.append(record.info["dright"])
 
-            row = _run(config, out / f"{name}-seed{seed + k}" if out else None, watch)
+            row = _run(config, out / f"{name}-seed{seed + k}" if out else None, watch,
+                       test_driver=f"sim://{WALL_TEST_SCENARIO}?seed={seed + k}")
             theta_plus = row["parameters"]["theta_plus"]
-            row.update(test_min_s6=float(np.min(s6)), test_mean_abs_ds6=float(np.mean(ds6)))
-            row["acceptable"] = bool(row["test_collisions"] == 0 and row["test_min_s6"] > S6_ZERO
-                                     and row["test_mean_abs_ds6"] <= DS6_FACTOR * theta_plus)
+            row.update(test_min_s6=float(np.min(s6)), test_mean_abs_ds6=float(np.mean(ds6)),
+                       acceptable=acceptable(row["test_collisions"], s6, ds6, theta_plus))
             rows.append(row)
             progress(f"wall {name} seed {seed + k}: acceptable {row['acceptable']} (collisions "
                      f"{row['test_collisions']}, min s6 {row['test_min_s6']:.3f}, mean |ds6| "
                      f"{row['test_mean_abs_ds6']:.3f}, theta+ {theta_plus:.3f})")
         results[name] = {"runs": runs, "acceptable": sum(r["acceptable"] for r in rows),
                          "details": rows}
+        if dynamic:
+            results[name].update(p_plus=p_plus, p_minus=p_minus)
     return results
