@@ -91,6 +91,20 @@ def test_the_step_shrinks_when_the_observer_crosses_its_target():
     assert upa.theta_plus == pytest.approx(0.5 - 0.1 + 0.05)
 
 
+def test_the_step_shrinks_when_the_observer_crosses_through_its_target():
+    # a window of 2 can hold exactly p+ = 0.5: above, on the target, then below is a crossing
+    cfg = UPAConfig(p_plus=0.5, p_minus=0.0, step=0.1, shrink=0.5, window=2)
+    upa = UPA(cfg, theta_plus=0.5, theta_minus=0.5, direction_plus=1, direction_minus=-1)
+    for reward, n_plus, step in ((1.0, 1.0, 0.1), (1.0, 1.0, 0.1), (0.0, 0.5, 0.1),
+                                 (0.0, 0.0, 0.05), (1.0, 0.5, 0.05), (0.0, 0.5, 0.05),
+                                 (0.0, 0.0, 0.05), (1.0, 0.5, 0.05), (1.0, 1.0, 0.025)):
+        upa.update(reward)
+        assert (upa.observers()[0], upa.step_plus) == (n_plus, step)
+    # on the target the parameter stays: 0.5 - 0.1 - 0.1 (above), 0.5 - 0.2 + 0.05 (below),
+    # + 0.05 (below), - 0.025 (above)
+    assert upa.theta_plus == pytest.approx(0.5 - 0.2 + 0.05 + 0.05 - 0.025)
+
+
 def test_dynamic_upa_never_stops_and_records_its_trajectory():
     upa = run_upa("g < tp", "g > tm", stop=False, iterations=1000)
     assert not upa.done and upa.iterations == 1000

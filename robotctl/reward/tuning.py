@@ -152,7 +152,9 @@ class UPA:
         self.step_plus = self.step_minus = config.step
         self._window: deque[float] = deque(maxlen=config.window)
         self._check: deque[float] = deque(maxlen=config.check_window)
-        self._previous: tuple[float, float] | None = None  # A+, A-
+        # the sign of each observer's last nonzero error: a crossing is a change of it, also
+        # one through the target itself (a window can hold exactly p * window rewards)
+        self._sides = (0, 0)
         self.within = 0  # consecutive iterations within eps
         self.iterations = 0
         self.converged = False
@@ -180,17 +182,18 @@ class UPA:
         self._check.append(reward)
         n_plus, n_minus = self.observers()
         e_plus, e_minus = n_plus - cfg.p_plus, n_minus - cfg.p_minus
-        if self._previous is not None:  # step 2: crossed the target since the last iteration
-            if (self._previous[0] - cfg.p_plus) * e_plus < 0:
-                self.step_plus *= cfg.shrink
-            if (self._previous[1] - cfg.p_minus) * e_minus < 0:
-                self.step_minus *= cfg.shrink
+        # step 2: an observer that crossed its target since it was last off it shrinks its step
+        side_plus, side_minus = _sign(e_plus) or self._sides[0], _sign(e_minus) or self._sides[1]
+        if side_plus * self._sides[0] < 0:
+            self.step_plus *= cfg.shrink
+        if side_minus * self._sides[1] < 0:
+            self.step_minus *= cfg.shrink
+        self._sides = (side_plus, side_minus)  # step 4
         # step 3: too many rewards -> move theta+ the way that gives fewer (and so for theta-)
         self.theta_plus = _clamp(self.theta_plus - self.direction_plus * _sign(e_plus)
                                  * self.step_plus, self.range_plus)
         self.theta_minus = _clamp(self.theta_minus - self.direction_minus * _sign(e_minus)
                                   * self.step_minus, self.range_minus)
-        self._previous = (n_plus, n_minus)  # step 4
         self.iterations += 1
         c_plus, c_minus = self.checked()
         if (len(self._check) == cfg.check_window and abs(c_plus - cfg.p_plus) < cfg.eps
