@@ -58,19 +58,17 @@ def _explore(episodes: int) -> ExploreConfig:
 
 
 def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None],
-         test_driver: str = "") -> dict:
-    """Train and test one configuration; the indicators of both phases. The greedy test runs
-    ``config.run.eval_episodes`` episodes in the training arena, or in ``test_driver``'s."""
+         test_driver: str) -> dict:
+    """Train one configuration, then test it greedily for ``config.run.eval_episodes`` episodes
+    in ``test_driver``'s arena; the indicators of both phases."""
     train = {"collisions": 0, "steps": 0, "estimator": 0.0, "reinforcement": 0.0}
     test = {"collisions": 0, "steps": 0}
-    eval_episodes = config.run.eval_episodes
-    if test_driver:
-        config = dataclasses.replace(config, run=dataclasses.replace(config.run, eval_episodes=0))
-    with build(config, out=out, force=out is not None) as r:
+    training = dataclasses.replace(config, run=dataclasses.replace(config.run, eval_episodes=0))
+    with build(training, out=out, force=out is not None) as r:
         task = r.env.task
         estimator = "rho" if "rho" in task.rf.estimators else next(iter(task.rf.estimators))
-        counted = {"sim": r.env.driver.simulation, "collisions": 0}
-        counted["collisions"] = counted["sim"].collisions
+        sim = r.env.driver.simulation
+        counted = {"sim": sim, "collisions": sim.collisions}  # the arena of the current phase
 
         def hook(record: StepRecord) -> None:
             phase = test if record.evaluation else train
@@ -84,15 +82,14 @@ def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None
 
         r.controller.hooks.append(hook)
         r.execute()
-        if test_driver:
-            test_config = dataclasses.replace(config, run=dataclasses.replace(
-                config.run, driver=test_driver))
-            with build_env(test_config) as env:
-                counted["sim"] = env.driver.simulation
-                counted["collisions"] = counted["sim"].collisions
-                Controller(env=env, learner=r.thread, explorer=r.controller.explorer,
-                           seed=config.run.seed, hooks=[hook]).run(eval_episodes,
-                                                                   evaluation=True)
+        testing = dataclasses.replace(training, run=dataclasses.replace(training.run,
+                                                                        driver=test_driver))
+        with build_env(testing) as env:
+            sim = env.driver.simulation
+            counted.update(sim=sim, collisions=sim.collisions)
+            Controller(env=env, learner=r.thread, explorer=r.controller.explorer,
+                       seed=config.run.seed, hooks=[hook]).run(config.run.eval_episodes,
+                                                               evaluation=True)
         dynamic = r.dynamic.to_json() if r.dynamic is not None else None
         units = getattr(r.learner, "units", None)
         parameters = dict(task.rf.parameters)
