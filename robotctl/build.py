@@ -292,7 +292,10 @@ class Run:
             link.unlink(missing_ok=True)
             os.link(path, link)
             os.replace(link, previous)
-        self.thread.save(path, extra={"episodes": len(self.results)})
+        extra: dict = {"episodes": len(self.results)}
+        if self.dynamic is not None:
+            extra["dynamic_upa"] = self.dynamic.state()
+        self.thread.save(path, extra=extra)
 
     def summary(self) -> dict:
         """The run so far: ``summary.json``'s content."""
@@ -405,11 +408,10 @@ def build(
             if not isinstance(task, SteeringTask):
                 raise ConfigError(f"{source}: upa.dynamic: the {spec.task} task has no RF "
                                   "expression to tune")
-            if resume:
-                raise ConfigError(f"{source}: upa.dynamic: a run with Dynamic-UPA cannot be "
-                                  "resumed (its tuner state is not checkpointed)")
             dynamic = DynamicUPA(task.rf, config.upa, sensor_range=task.state_bounds,
                                  components=task.state_dim)
+            if checkpoint is not None:
+                dynamic.restore(read_extra(checkpoint).get("dynamic_upa"), str(checkpoint))
             hooks.append(dynamic)
         controller = Controller(env=env, learner=thread,
                                 explorer=make_explorer(explore, learner=spec.learner,

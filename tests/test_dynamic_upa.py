@@ -3,14 +3,16 @@ command on tiny budgets (the real experiments are commands: see the README)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
 
 from robotctl.build import build
+from robotctl.checkpoint import load_npz, read_extra, save_npz
 from robotctl.cli import main
 from robotctl.config import RunConfig, RunSpec
-from robotctl.errors import ConfigError
+from robotctl.errors import CheckpointError, ConfigError
 from robotctl.reward import experiments
 from robotctl.reward.experiments import obstacle_avoidance, wall_following
 from robotctl.reward.tuning import UPAConfig
@@ -36,13 +38,53 @@ def test_dynamic_upa_retunes_the_rf_every_training_step_and_records_it(tmp_path)
     assert (saved["p_plus"], saved["p_minus"]) == (0.6, 0.1)
 
 
-def test_dynamic_upa_needs_an_rf_task_and_is_not_resumable(tmp_path):
+def test_dynamic_upa_needs_an_rf_task():
     centre = RunConfig(run=RunSpec(task="centre", episodes=1), upa=UPAConfig(dynamic=True))
     with pytest.raises(ConfigError, match="upa.dynamic: the centre task has no RF"):
         build(centre)
-    with build(config(), out=tmp_path / "run") as r:
-        r.execute()
-    with pytest.raises(ConfigError, match="cannot be resumed"):
+
+
+def stopped(config: RunConfig, out, after_steps: int) -> None:
+    """Run ``config`` into ``out`` and stop it with Ctrl-C after ``after_steps`` steps."""
+    with build(config, out=out) as r:
+        def interrupt(record, seen=[]) -> None:  # noqa: B006 (the count of this run's steps)
+            seen.append(record)
+            if len(seen) == after_steps:
+                raise KeyboardInterrupt
+        r.controller.hooks.append(interrupt)
+        with pytest.raises(KeyboardInterrupt):
+            r.execute()
+
+
+def test_a_dynamic_upa_run_stopped_half_way_resumes_to_the_uninterrupted_run(tmp_path):
+    # RBF + Dynamic-UPA: the tuner's state and the snapshots' random streams both resume
+    cfg = dataclasses.replace(config(), run=dataclasses.replace(config().run, episodes=3))
+    with build(cfg, out=tmp_path / "whole") as r:
+        expected = r.execute()
+    stopped(cfg, tmp_path / "cut", after_steps=22)  # in episode 2 of 3 (15 steps each)
+    cut = json.loads((tmp_path / "cut" / "summary.json").read_text())
+    assert len(cut["episodes"]) == 1 and not cut["complete"]
+    with build(cfg, out=tmp_path / "cut", resume=True) as r:
+        assert r.env.task.rf.parameters != config().obstacle.reward.parameters, \
+            "the RF resumes with the checkpoint's theta"
+        resumed = r.execute()
+    for s in (expected, resumed):
+        s.pop("wall_s")
+    assert resumed == expected
+    trajectories = [json.loads((tmp_path / d / "dynamic_upa.json").read_text())
+                    for d in ("whole", "cut")]
+    assert trajectories[1] == trajectories[0] and trajectories[0]["iterations"] == 45
+
+
+def test_a_checkpoint_without_the_tuners_state_is_a_one_line_error(tmp_path):
+    stopped(config(), tmp_path / "run", after_steps=20)  # in the evaluation: trained
+    path = tmp_path / "run" / "checkpoint.npz"
+    kind, arrays, meta = load_npz(path)
+    extra = read_extra(path)
+    del extra["dynamic_upa"]  # as an older version wrote it
+    save_npz(path, kind, arrays, meta, extra)
+    (tmp_path / "run" / "checkpoint.prev.npz").unlink(missing_ok=True)
+    with pytest.raises(CheckpointError, match=r"checkpoint.npz: holds no Dynamic-UPA state"):
         build(config(), out=tmp_path / "run", resume=True)
 
 

@@ -3,6 +3,8 @@ update signs for both monotonic directions, step shrinking, stop rule and Dynami
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -135,3 +137,22 @@ def test_upa_keeps_each_parameter_in_its_estimators_range():
     free = UPA(cfg, theta_plus=0.5, theta_minus=0.5, direction_plus=1, direction_minus=-1)
     free.update(0.0)
     assert (free.theta_plus, free.theta_minus) == pytest.approx((0.8, 0.2))
+
+
+@pytest.mark.parametrize("stop, iterations", [(True, 530), (False, 530), (True, 700)])
+def test_a_restored_upa_goes_on_exactly_as_the_one_it_was_saved_from(stop, iterations):
+    upa = run_upa("g < tp", "g > tm", stop=stop, iterations=iterations)
+    assert upa.step_plus < upa.config.step and upa.within > 0, "its steps shrunk, counting"
+    assert upa.done == (iterations == 700), "saved mid-way, or stopped (converged)"
+    state = json.loads(json.dumps(upa.state()))  # what a checkpoint keeps
+    restored = UPA(upa.config, theta_plus=0.5, theta_minus=0.5, direction_plus=1,
+                   direction_minus=-1, stop=stop)
+    restored.restore(state)
+    assert restored.state() == upa.state()
+    rng = np.random.default_rng(9)
+    for reward in rng.choice([-1.0, 0.0, 1.0], size=600, p=[0.3, 0.4, 0.3]):
+        upa.update(reward)
+        restored.update(reward)
+    assert restored.state() == upa.state() and restored.trajectory == upa.trajectory
+    with pytest.raises(KeyError):
+        restored.restore({"theta_plus": 0.1})

@@ -25,7 +25,9 @@ action: that is how the seed's network leaves an action that bumps.
 The select rule across the frozen-policy design: a snapshot never changes the network, so its
 ``greedy`` answers a situation no unit accepts with a uniform random action (from the
 snapshot's own stream, :func:`robotctl.seeding.generator` ``(seed, "learner", n)`` for the
-``n``-th snapshot, so a seed replays exactly), and :meth:`RBFLearner.learn` adds the select unit
+``n``-th snapshot, so a seed replays exactly; a checkpoint keeps ``n``, and the restored
+learner's first snapshot, the policy the saved one was executing, takes that number again, so a
+resumed run replays too), and :meth:`RBFLearner.learn` adds the select unit
 ``{s, 0, a}`` with the executed action ``a`` before it applies the update (which then finds that
 unit) and reads ``Qmax(s')``.
 """
@@ -223,7 +225,7 @@ class RBFLearner(Learner):
     def save(self, path: Path, *, extra: dict | None = None) -> None:
         """Checkpoint the units."""
         meta = {"config": asdict(self.config), "state_dim": self.state_dim,
-                "action_dim": self.action_dim, "seed": self.seed}
+                "action_dim": self.action_dim, "seed": self.seed, "snapshots": self._snapshots}
         save_npz(path, self.kind, {"w_s": self.w_s, "w_q": self.w_q, "w_a": self.w_a}, meta,
                  extra)
 
@@ -234,6 +236,7 @@ class RBFLearner(Learner):
             learner = cls(meta["state_dim"], meta["action_dim"], RBFConfig(**meta["config"]),
                           meta["seed"])
             w_s, w_q, w_a = arrays["w_s"], arrays["w_q"], arrays["w_a"]
+            snapshots = int(meta.get("snapshots", 0))  # absent before it was kept
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"{where}: bad rbf checkpoint ({e!r})") from e
         n = len(w_q)
@@ -243,4 +246,6 @@ class RBFLearner(Learner):
                                   f"{learner.action_dim}-d action")
         learner.w_s, learner.w_q, learner.w_a = w_s.astype(float), w_q.astype(float), \
             w_a.astype(float)
+        # the next snapshot re-takes the number of the saved learner's last one (its weights)
+        learner._snapshots = max(0, snapshots - 1)
         return learner

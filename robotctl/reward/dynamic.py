@@ -5,13 +5,16 @@ the new theta+ and theta- are written into the task's RF before the next step, s
 set widens while rewards are rarer than ``p_plus`` and narrows once they are more frequent:
 exploration is modulated by learning success. Greedy evaluation steps are left out. The
 trajectory (theta and observers per training step) is kept for the run directory's
-``dynamic_upa.json``.
+``dynamic_upa.json``. The tuner's whole state goes into the run's checkpoints
+(:meth:`DynamicUPA.state`), so a resumed run goes on from the checkpoint's theta, observers
+and steps, as the uninterrupted run did.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+from robotctl.errors import CheckpointError
 from robotctl.loop import StepRecord
 from robotctl.reward.exploration import make_upa
 from robotctl.reward.expression import RewardFunction
@@ -33,6 +36,23 @@ class DynamicUPA:
         if record.evaluation:
             return
         self.upa.update(record.experience.reward)
+        self.rf.set(**{self.plus: self.upa.theta_plus, self.minus: self.upa.theta_minus})
+
+    def state(self) -> dict:
+        """The tuner's state for a checkpoint (:meth:`restore` takes it back)."""
+        return self.upa.state()
+
+    def restore(self, state: dict | None, where: str) -> None:
+        """Go on from a checkpointed :meth:`state`, writing its parameters into the RF;
+        ``where`` names the checkpoint in the CheckpointError a missing or bad state raises."""
+        if state is None:
+            raise CheckpointError(f"{where}: holds no Dynamic-UPA state (written by a version "
+                                  "that could not resume such a run): start it again with "
+                                  "--force")
+        try:
+            self.upa.restore(state)
+        except (KeyError, TypeError, ValueError) as e:
+            raise CheckpointError(f"{where}: bad Dynamic-UPA state ({e!r})") from e
         self.rf.set(**{self.plus: self.upa.theta_plus, self.minus: self.upa.theta_minus})
 
     def to_json(self) -> dict:

@@ -160,6 +160,32 @@ class UPA:
         self.converged = False
         self.trajectory: list[UPAState] = []
 
+    def state(self) -> dict:
+        """Everything :meth:`restore` needs to go on exactly from here, as JSON data (the
+        trajectory included, a row ``[iteration, theta+, theta-, n+, n-]`` per iteration)."""
+        return {"theta_plus": self.theta_plus, "theta_minus": self.theta_minus,
+                "step_plus": self.step_plus, "step_minus": self.step_minus,
+                "window": list(self._window), "check": list(self._check),
+                "sides": list(self._sides), "within": self.within,
+                "iterations": self.iterations, "converged": self.converged,
+                "trajectory": [[s.iteration, s.theta_plus, s.theta_minus, s.observed_plus,
+                                s.observed_minus] for s in self.trajectory]}
+
+    def restore(self, state: dict) -> None:
+        """Continue from a :meth:`state` of a UPA with the same config; KeyError, TypeError or
+        ValueError if ``state`` is not one."""
+        self.theta_plus, self.theta_minus = float(state["theta_plus"]), \
+            float(state["theta_minus"])
+        self.step_plus, self.step_minus = float(state["step_plus"]), float(state["step_minus"])
+        self._window = deque(map(float, state["window"]), maxlen=self.config.window)
+        self._check = deque(map(float, state["check"]), maxlen=self.config.check_window)
+        side_plus, side_minus = map(int, state["sides"])
+        self._sides = (side_plus, side_minus)
+        self.within, self.iterations = int(state["within"]), int(state["iterations"])
+        self.converged = bool(state["converged"])
+        self.trajectory = [UPAState(int(i), float(tp), float(tm), float(op), float(om))
+                           for i, tp, tm, op, om in state["trajectory"]]
+
     @property
     def done(self) -> bool:
         """UPA has stopped: converged, or out of iterations (never for Dynamic-UPA)."""
@@ -178,6 +204,7 @@ class UPA:
         if self.done:
             return
         cfg = self.config
+        reward = float(reward)
         self._window.append(reward)
         self._check.append(reward)
         n_plus, n_minus = self.observers()
