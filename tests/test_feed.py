@@ -100,14 +100,17 @@ def test_the_feed_thread_encodes_only_while_a_view_asks_and_at_a_bounded_rate(mo
         assert feed.encodings == 0 and feed.snapshot() is None
         wait(lambda: feed.encodings == 1)  # the first ask wakes the feed: the latest step
         assert json.loads(feed.snapshot())["seq"] == 200
-        # a view polling while the robot steps every 2 ms: at most one encoding per 0.1 s
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.0:
+        # a view polling while the robot steps every 2 ms, for a second at least and until 5
+        # more frames (a loaded machine may starve the feed thread): one per 0.1 s at most
+        t0, first = time.monotonic(), feed.encodings
+        while time.monotonic() - t0 < 1.0 or (feed.encodings - first < 5
+                                              and time.monotonic() - t0 < 20):
             i += 1
             feed.offer(record([0.4, 0.6], step=i), frame, policy)
             feed.snapshot()
             time.sleep(0.002)
-        assert 5 <= feed.encodings - 1 <= 11, feed.encodings
+        elapsed, encoded = time.monotonic() - t0, feed.encodings - first
+        assert 5 <= encoded <= elapsed / 0.1 + 1, (encoded, elapsed)
         view = json.loads(feed.snapshot())
         assert view["seq"] > 200 and view["seq"] == feed.encoded_seq
         # the view goes away: after WATCH_S the feed stops encoding
