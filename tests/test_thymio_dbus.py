@@ -256,10 +256,13 @@ def test_read_is_one_get_variable_with_every_sensor(
 def test_keep_alive_holds_a_command_past_the_watchdog(
     shared_stack: AsebaStack,  # noqa: F811
 ) -> None:
-    with open_driver(shared_stack.url(watchdog_ms=300)) as drv:
+    # 600 ms: the robot stops 480-540 ms after the last re-send reached it, and re-sends come
+    # every 200 ms, so a send may be late by 280 ms (emulated arm64 under load has been late
+    # by more than the 140 ms a 300 ms watchdog leaves) before the robot stops
+    with open_driver(shared_stack.url(watchdog_ms=600)) as drv:
         drv.set_wheels(0.2, -0.2)
         seen = set()
-        end = time.monotonic() + 1.2  # four watchdog periods without a new command
+        end = time.monotonic() + 2.4  # four watchdog periods without a new command
         while time.monotonic() < end:
             seen.add(target(shared_stack))
         assert seen == {(100, -100)}
