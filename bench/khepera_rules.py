@@ -83,6 +83,8 @@ def main(argv: list[str] | None = None) -> None:
                    help="seeds of the test episodes (and of the learner's runs); default 0-4")
     p.add_argument("--no-learner", action="store_true", help="skip the learner's runs")
     args = p.parse_args(argv)
+    if min(args.seeds) < 0:
+        p.error(f"--seeds: expected integers >= 0, got {min(args.seeds)}")
     print(describe())
     rows = {name: [collisions(rule, s) for s in args.seeds] for name, rule in RULES.items()}
     if not args.no_learner:

@@ -46,8 +46,9 @@ def test_dynamic_upa_needs_an_rf_task():
 
 def stopped(config: RunConfig, out, after_steps: int) -> None:
     """Run ``config`` into ``out`` and stop it with Ctrl-C after ``after_steps`` steps."""
+    seen = []
     with build(config, out=out) as r:
-        def interrupt(record, seen=[]) -> None:  # noqa: B006 (the count of this run's steps)
+        def interrupt(record) -> None:
             seen.append(record)
             if len(seen) == after_steps:
                 raise KeyboardInterrupt
