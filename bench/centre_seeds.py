@@ -16,9 +16,9 @@ import json
 import statistics
 from pathlib import Path
 
-from robotctl.build import build
 from robotctl.commands.sim import tail_mean
-from robotctl.config import load_config
+from robotctl.runs.build import build
+from robotctl.runs.config import load_config
 
 
 def main() -> None:

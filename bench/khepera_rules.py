@@ -29,9 +29,9 @@ from collections.abc import Callable
 import numpy as np
 
 from bench.machine import describe
-from robotctl.build import build_env
-from robotctl.config import RunConfig, RunSpec
-from robotctl.reward.experiments import obstacle_avoidance
+from robotctl.experiments.khepera import obstacle_avoidance
+from robotctl.runs.build import build_env
+from robotctl.runs.config import RunConfig, RunSpec
 from robotctl.tasks.obstacle import MAXIMUM_RF, ObstacleConfig
 
 Rule = Callable[[np.ndarray], float]

@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.build import build
-from robotctl.config import RunConfig, load_config
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig, load_config
 
 PEERS = ("td3", "td3-noise", "sac")
 THRESHOLD = 0.10

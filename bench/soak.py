@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from robotctl.control import request
+from robotctl.daemon.control import request
 from robotctl.errors import ControlError
 
 REPO = Path(__file__).resolve().parents[1]

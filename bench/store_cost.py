@@ -17,8 +17,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from robotctl.build import build
-from robotctl.config import RunConfig
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig
 
 
 def cpu_per_step(config: RunConfig, out: Path | None) -> float:

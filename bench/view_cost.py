@@ -13,8 +13,8 @@ robot's viewer on a laptop would not.
     python -m bench.view_cost [--quick] [--screenshot docs/view.png] [--json FILE]
 
 ``--daemon-side`` measures the daemon's own share of the cost more finely: the same run in this
-process (``build``, the daemon's :class:`~robotctl.live.LiveRun` and control server), a client in
-another process asking for a snapshot 10 times a second during every other block of
+process (``build``, the daemon's :class:`~robotctl.daemon.live.LiveRun` and control server), a
+client in another process asking for a snapshot 10 times a second during every other block of
 ``--block-s`` (6 s by default here), and every control step's loop latency kept with its block
 (but for the first 0.3 s of a block, and the feed's ``WATCH_S`` after the client stops asking),
 so that short blocks alternate with the machine's background load.
@@ -33,7 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from robotctl.control import request
+from robotctl.daemon.control import request
 from tests.browser import Chromium, ViewProcess, chromium_path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -111,7 +111,7 @@ async def with_poller(url: str, seconds: float) -> float:
 
 CLIENT = """
 import os, sys, time
-from robotctl.control import request
+from robotctl.daemon.control import request
 sock, flag = sys.argv[1], sys.argv[2]
 while os.path.exists(sock):
     t = time.monotonic()
@@ -130,11 +130,11 @@ def daemon_side(seconds: float, block_s: float, action_s: float) -> dict:
 
     import numpy as np
 
-    from robotctl.build import build
-    from robotctl.config import RunConfig, from_mapping
-    from robotctl.control import ControlServer
-    from robotctl.feed import WATCH_S
-    from robotctl.live import LiveRun
+    from robotctl.daemon.control import ControlServer
+    from robotctl.daemon.live import LiveRun
+    from robotctl.daemon.view_feed import WATCH_S
+    from robotctl.runs.build import build
+    from robotctl.runs.config import RunConfig, from_mapping
 
     config = from_mapping(RunConfig, tomllib.loads(CONFIG.format(action=action_s)), "bench")
     samples: dict[bool, list[float]] = {False: [], True: []}

@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from robotctl.control import request
+from robotctl.daemon.control import request
 from tests.browser import Chromium, ViewProcess
 
 REPO = Path(__file__).resolve().parents[1]

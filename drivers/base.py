@@ -26,15 +26,13 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, Self
+from typing import Any, Protocol, Self
 from urllib.parse import parse_qsl, urlsplit
 
 import numpy as np
 
+from drivers.clock import Clock, RealClock
 from robotctl.errors import ConfigError, DriverError
-
-if TYPE_CHECKING:
-    from robotctl.clock import Clock
 
 log = logging.getLogger(__name__)
 
@@ -341,6 +339,12 @@ class DriverURL:
 
 
 # scheme -> "module:function(DriverURL, **kwargs) -> Driver"; imported only when used.
+def clock_for(driver: Driver) -> Clock:
+    """The clock that drives ``driver``'s world: a simulator's own, else real time."""
+    sim = driver.simulation
+    return sim.clock if sim is not None else RealClock()
+
+
 SCHEMES: dict[str, str] = {
     "sim": "sim_backend.driver:open_url",
     "thymio+dbus": "drivers.thymio_dbus:open_url",

@@ -1,10 +1,10 @@
 """Every robotctl task as a Gymnasium environment (the ``gym`` extra), for learners written
 against Gymnasium (Stable-Baselines3, CleanRL, ...).
 
-A thin wrapper over the :class:`~robotctl.env.RobotEnv` that :func:`robotctl.build.build` makes
-from a run configuration, so the robot, camera, classifier, stop-and-go step and episode starts
-are exactly those of ``robotctl sim`` (or of a real robot, given a driver URL). Importing this
-module registers ``robotctl/<Task>-v0`` for every task, e.g.::
+A thin wrapper over the :class:`~robotctl.loop.env.RobotEnv` that :func:`robotctl.runs.build.build`
+makes from a run configuration, so the robot, camera, classifier, stop-and-go step and episode
+starts are exactly those of ``robotctl sim`` (or of a real robot, given a driver URL). Importing
+this module registers ``robotctl/<Task>-v0`` for every task, e.g.::
 
     import gymnasium
     import robotctl.gym  # noqa: F401  (registers the environments)
@@ -37,8 +37,8 @@ try:
 except ImportError as e:  # the optional extra
     raise ImportError("robotctl.gym needs the 'gym' extra: pip install -e '.[gym]'") from e
 
-from robotctl.build import build
-from robotctl.config import RunConfig, load_config
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig, load_config
 from robotctl.tasks import TASKS
 
 

@@ -9,7 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from robotctl.learners.base import Policy
-from robotctl.reward.params import RF_TASKS
+from robotctl.loop.controller import STAGES
+from robotctl.profiling.profiler import PHASES, ProfileResult
+from robotctl.tasks import RF_TASKS
 
 
 def _pyplot():
@@ -27,7 +29,7 @@ def _or_nan(value: float | None) -> float:
 
 def headline(summaries: Mapping[str, dict]) -> str:
     """The figure per episode of these runs' task: ``"return"`` if every run's is an RF task
-    (:data:`~robotctl.reward.params.RF_TASKS`: no distance to a goal), else
+    (:data:`~robotctl.tasks.RF_TASKS`: no distance to a goal), else
     ``"final_distance"``."""
     tasks = {s.get("task") for s in summaries.values()}
     return "return" if tasks and tasks <= set(RF_TASKS) else "final_distance"
@@ -220,4 +222,51 @@ def arm_curves(result: dict, path: Path, *, title: str = "") -> None:
         axes[0].set_title(title)
     fig.subplots_adjust(left=0.14, right=0.97, top=0.95, bottom=0.07, hspace=0.12)
     fig.savefig(path, dpi=100)  # fixed margins: tight_layout would double the drawing time
+    plt.close(fig)
+
+
+def profile_histograms(result: ProfileResult, path: Path, *, title: str = "") -> None:
+    """A PNG of a profile's every stage distribution, idle and busy overlaid, log-x."""
+    plt = _pyplot()
+    from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
+
+    panels: list[tuple[str, str, dict[str, list[float]]]] = []
+    names = [n for n in STAGES if any(n in s.stages for s in result.phases.values())]
+    for name in names:
+        panels.append((name, "ms", {p: result.phases[p].stages.get(name, []) for p in PHASES}))
+    panels.append(("loop - action", "ms", {p: result.phases[p].loop for p in PHASES}))
+    panels.append(("sensing age", "ms", {p: result.phases[p].sensing_age for p in PHASES}))
+    panels.append(("swap", "us", {p: result.phases[p].swap for p in PHASES}))
+    panels.append(("learner learn / publish", "ms", {
+        "learn": [u.learn_s for u in result.updates],
+        "publish": [u.publish_s for u in result.updates]}))
+    cols = 3
+    rows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(11, 2.6 * rows), squeeze=False)
+    for ax, (label, unit, series) in zip(axes.flat, panels, strict=False):
+        scale = 1e6 if unit == "us" else 1e3
+        data = {k: np.asarray(v, float)[np.isfinite(v)] * scale for k, v in series.items()}
+        positive = np.concatenate([d[d > 0] for d in data.values()] + [np.empty(0)])
+        if len(positive):
+            lo, hi = positive.min() / 1.2, positive.max() * 1.2
+            bins = np.geomspace(lo, hi, 50)
+            for key, d in data.items():
+                if len(d):
+                    ax.hist(np.clip(d, lo, None), bins=bins, histtype="stepfilled", alpha=0.55,
+                            label=f"{key} ({len(d)})")
+            ax.set_xscale("log")
+            subs = (1.0, 2.0, 5.0) if hi / lo < 100 else (1.0,)
+            ax.xaxis.set_major_locator(LogLocator(base=10, subs=subs))
+            ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+            ax.xaxis.set_minor_formatter(NullFormatter())
+            ax.legend(fontsize=7)
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel(unit, fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
     plt.close(fig)

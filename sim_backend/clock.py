@@ -34,7 +34,7 @@ class SimClock:
     spent building a driver (renderer, camera) is not taken out of its first action. A caller
     that comes late catches up (shorter waits) by up to the sleep's length or
     :data:`CATCH_UP_S`, whichever is longer, so that a 0.5 s hold sleeps its wall time whether it
-    is one sleep or a view's 80 ms slices (robotctl.motion); time lost beyond that (a pause, a
+    is one sleep or a view's 80 ms slices (robotctl.tasks.motion); time lost beyond that (a pause, a
     stopped process) is not made up in a burst of short waits.
     """
 

@@ -13,7 +13,7 @@ import threading
 import time
 from pathlib import Path
 
-from robotctl.control import request
+from robotctl.daemon.control import request
 
 REPO = Path(__file__).resolve().parents[1]
 

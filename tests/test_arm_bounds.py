@@ -9,7 +9,7 @@ import json
 import pytest
 
 from robotctl.cli import main
-from robotctl.reward.arm_bounds import arm_bounds
+from robotctl.experiments.arm_bounds import arm_bounds
 
 
 def test_a_small_run_learns_to_keep_the_arm_off_its_limits():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from drivers.base import Frame
-from robotctl.checkpoint import save_npz
+from robotctl.common.atomic_files import save_npz
 from robotctl.errors import CalibrationError
 from robotctl.vision import ColourClassifier
 from robotctl.vision.colour import chroma_pixels, yuv_to_hsv

@@ -9,12 +9,12 @@ import io
 import pytest
 
 from drivers import DriverDisconnected, open_driver
-from robotctl.clock import RealClock
-from robotctl.env import LoopConfig, PromptResetter, RobotEnv
-from robotctl.explore import make_explorer
+from drivers.clock import RealClock
 from robotctl.learners import make_learner
-from robotctl.learning import LearnerThread
-from robotctl.loop import Controller
+from robotctl.loop.controller import Controller
+from robotctl.loop.env import LoopConfig, PromptResetter, RobotEnv
+from robotctl.loop.explore import make_explorer
+from robotctl.loop.learner_thread import LearnerThread
 from robotctl.tasks import CentreConfig, CentreTask
 from robotctl.vision import ColourClassifier
 from robotctl.vision.cameras import ReplayCamera

@@ -10,17 +10,18 @@ import numpy as np
 import pytest
 
 from drivers import open_driver
-from robotctl.build import build_env
 from robotctl.cli import main
-from robotctl.config import RunConfig, RunSpec
-from robotctl.deds import ACTIONS, HEADINGS, Deds, DedsSpec
 from robotctl.errors import ConfigError
-from robotctl.experiment import corridor_config, record_route, run_trial
-from robotctl.explore import ExploreConfig, Explorer, SupervisedExplorer
+from robotctl.experiments.corridor import corridor_config, record_route, run_trial
 from robotctl.learners.base import Experience
 from robotctl.learners.tabular import TabularConfig, TabularLearner
-from robotctl.supervisor import SupervisorTable, systematic_fill
-from robotctl.tasks.corridor import CorridorConfig, action_code, action_vector, seeds_reward
+from robotctl.loop.explore import ExploreConfig, Explorer, SupervisedExplorer
+from robotctl.runs.build import build_env
+from robotctl.runs.config import RunConfig, RunSpec
+from robotctl.supervised.actions import ACTIONS, action_code, action_vector
+from robotctl.supervised.deds import HEADINGS, Deds, DedsSpec
+from robotctl.supervised.supervisor import SupervisorTable, systematic_fill
+from robotctl.tasks.corridor import CorridorConfig, seeds_reward
 from sim_backend.corridor import CORRIDOR_GOAL, CORRIDOR_ROUTE, CORRIDOR_START
 
 D = Deds(DedsSpec())

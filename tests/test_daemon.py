@@ -14,7 +14,7 @@ import pytest
 
 from robotctl.cli import main
 from robotctl.errors import ControlError
-from robotctl.store import RunStore
+from robotctl.runs.store import RunStore
 from tests.daemon_harness import FAST, Daemon
 
 

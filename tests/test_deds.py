@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from robotctl.config import load_config
-from robotctl.deds import ACTIONS, HEADINGS, Deds, DedsSpec, PredicateSpec, heading_bin
 from robotctl.errors import ConfigError
+from robotctl.runs.config import load_config
+from robotctl.supervised.actions import ACTIONS
+from robotctl.supervised.deds import HEADINGS, Deds, DedsSpec, PredicateSpec, heading_bin
 
 D = Deds(DedsSpec())
 

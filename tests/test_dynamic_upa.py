@@ -8,14 +8,14 @@ import json
 
 import pytest
 
-from robotctl.build import build
-from robotctl.checkpoint import load_npz, read_extra, save_npz
 from robotctl.cli import main
-from robotctl.config import RunConfig, RunSpec
+from robotctl.common.atomic_files import load_npz, read_extra, save_npz
 from robotctl.errors import CheckpointError, ConfigError
-from robotctl.reward import experiments
-from robotctl.reward.experiments import obstacle_avoidance, wall_following
+from robotctl.experiments import khepera
+from robotctl.experiments.khepera import obstacle_avoidance, wall_following
 from robotctl.reward.tuning import UPAConfig
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig, RunSpec
 from robotctl.tasks import ObstacleConfig
 
 
@@ -92,8 +92,8 @@ def test_a_checkpoint_without_the_tuners_state_is_a_one_line_error(tmp_path):
 def test_the_experiments_report_the_issues_json_shapes(monkeypatch):
     tiny = dict(runs=1, seed=0, episodes=1, test_moves=8, steps_per_episode=8)
     tested_in = []
-    real = experiments.build_env
-    monkeypatch.setattr(experiments, "build_env",
+    real = khepera.build_env
+    monkeypatch.setattr(khepera, "build_env",
                         lambda config: tested_in.append(config.run.driver) or real(config))
     wall = wall_following(**tiny, targets=(0.3, 0.3))
     assert tested_in == ["sim://circle?seed=0"] * 2, "trained on the course, tested by the circle"

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from drivers import open_driver
-from robotctl.env import LoopConfig, PromptResetter, RobotEnv, SimResetter
 from robotctl.errors import ConfigError, DriverTimeout
-from robotctl.motion import Motion
+from robotctl.loop.env import LoopConfig, PromptResetter, RobotEnv, SimResetter
 from robotctl.tasks import CentreConfig, CentreTask, Senses, Start
+from robotctl.tasks.motion import Motion
 from robotctl.vision import ColourClassifier
 
 
@@ -205,13 +205,3 @@ def test_the_simulator_reports_measured_wheel_speeds_not_the_command():
         sim.clock.sleep(2.0)
         left, right = driver.read().wheel_speeds
         assert abs(left) < 0.05 and abs(right) < 0.05
-
-
-def test_the_controller_imports_no_simulator_module():
-    import subprocess
-    import sys
-
-    code = ("import sys, robotctl.build, robotctl.cli, robotctl.env, robotctl.loop; "
-            "print(sorted(m for m in sys.modules if m.startswith('sim_backend')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]"

@@ -9,12 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from robotctl.build import build
 from robotctl.cli import main
-from robotctl.config import RunConfig, from_mapping
 from robotctl.errors import ConfigError
-from robotctl.loop import StepRecord
-from robotctl.store import RunStore
+from robotctl.loop.controller import StepRecord
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig, from_mapping
+from robotctl.runs.store import RunStore
 
 
 def config(**run) -> RunConfig:

@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from robotctl.build import build
-from robotctl.config import RunConfig
 from robotctl.errors import ConfigError
-from robotctl.explore import ExploreConfig, make_explorer, wire_spread
 from robotctl.learners import make_learner
+from robotctl.loop.explore import ExploreConfig, make_explorer, wire_spread
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig
 
 STATE = np.array([0.3, 0.6])
 

@@ -11,10 +11,10 @@ import numpy as np
 
 from drivers import open_driver
 from drivers.base import Frame
-from robotctl.feed import ViewFeed
+from robotctl.daemon.view_feed import ViewFeed
 from robotctl.learners import make_learner
 from robotctl.learners.base import Experience
-from robotctl.loop import StepRecord
+from robotctl.loop.controller import StepRecord
 from robotctl.vision import ColourClassifier
 from tests.test_env import make_env
 
@@ -92,7 +92,7 @@ def wait(predicate, timeout_s=5.0):
 def test_the_feed_thread_encodes_only_while_a_view_asks_and_at_a_bounded_rate(monkeypatch):
     frame, clf = sim_frame()
     policy = make_learner("wirefit", 2, 2, seed=0).snapshot()
-    monkeypatch.setattr("robotctl.feed.WATCH_S", 0.3)
+    monkeypatch.setattr("robotctl.daemon.view_feed.WATCH_S", 0.3)
     with ViewFeed(clf, min_period_s=0.1) as feed:
         for i in range(201):  # the control thread, nobody watching: no encoding at all
             feed.offer(record([0.4, 0.6], step=i), frame, policy)

@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from robotctl.build import build
-from robotctl.config import RunConfig
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig
 from robotctl.tasks import TASKS
 from tests.components import require
 

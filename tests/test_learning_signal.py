@@ -8,9 +8,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from robotctl.build import build
 from robotctl.commands.sim import tail_mean
-from robotctl.config import RunConfig
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig
 
 
 def config(learner: str, seed: int, episodes: int, steps: int = 100) -> RunConfig:

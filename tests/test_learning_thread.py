@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from robotctl.learners.base import Experience, Learner
-from robotctl.learning import LearnerError, LearnerThread
+from robotctl.loop.learner_thread import LearnerError, LearnerThread
 
 
 class GatedLearner(Learner):

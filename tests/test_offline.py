@@ -11,7 +11,7 @@ import os
 import numpy as np
 import pytest
 
-from robotctl import seeding
+from robotctl.common import seeding
 from robotctl.errors import ConfigError
 from robotctl.learners import Experience, make_learner
 from robotctl.learners.wirefit import WireFitConfig

@@ -21,27 +21,20 @@ import numpy as np
 import pytest
 
 from drivers import open_driver
-from robotctl import profiling
-from robotctl.build import build
 from robotctl.cli import build_parser, main
-from robotctl.config import RunConfig, RunSpec
-from robotctl.env import LoopConfig
+from robotctl.common.atomic_files import strict
 from robotctl.errors import ConfigError, DriverTimeout
 from robotctl.learners.base import Experience, Learner
-from robotctl.learning import LearnerThread
-from robotctl.loop import StepRecord
-from robotctl.motion import Motion
-from robotctl.profiling import (
-    PacedClock,
-    PhaseSamples,
-    ProfileResult,
-    figures,
-    profile,
-    report,
-    strict,
-    table,
-)
+from robotctl.loop.controller import StepRecord
+from robotctl.loop.env import LoopConfig
+from robotctl.loop.learner_thread import LearnerThread
+from robotctl.profiling import profiler
+from robotctl.profiling.profiler import PacedClock, PhaseSamples, ProfileResult, profile
+from robotctl.profiling.report import figures, report, table
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig, RunSpec
 from robotctl.tasks import CentreConfig
+from robotctl.tasks.motion import Motion
 from robotctl.vision import ColourClassifier
 from tests.khepera_emulator import KheperaEmulator
 
@@ -64,7 +57,8 @@ def profile_cli(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[in
 
 # -- the arithmetic, on made-up times --------------------------------------------------------
 class FakeClockTime:
-    """Stands in for ``time.monotonic`` in robotctl.profiling: returns the times it is given."""
+    """Stands in for ``time.monotonic`` in robotctl.profiling.profiler: returns the times it is
+    given."""
 
     def __init__(self) -> None:
         self.now = 0.0
@@ -86,12 +80,12 @@ def record(episode: int, step: int, sensed_at: float, *, learned: bool = False) 
 def fake_profiler(monkeypatch: pytest.MonkeyPatch, *, block_s: float, blocks: int = 1,
                   warmup: int = 0):
     clock = FakeClockTime()
-    monkeypatch.setattr(profiling, "time", clock)
+    monkeypatch.setattr(profiler, "time", clock)
     motion = SimpleNamespace(command_times=deque(maxlen=64), moved_s=0.0)
     env = SimpleNamespace(config=LoopConfig(action_time_s=0.1, settle_time_s=0.05), motion=motion)
     thread = SimpleNamespace(updates_since=lambda learned: (learned, []))
     learner = SimpleNamespace(learning=False, last_swap_s=2e-6, thread=thread)
-    return clock, motion, learner, profiling._Profiler(env, learner, block_s, blocks, warmup)
+    return clock, motion, learner, profiler._Profiler(env, learner, block_s, blocks, warmup)
 
 
 def test_loop_and_sensing_age_come_from_the_step_ends_and_the_next_command(monkeypatch):
@@ -131,7 +125,7 @@ def run_fake_steps(clock, motion, learner, p, period_s: float) -> list[str]:
         seen.append(p.phase)
         try:
             p.hook(record(0, k, clock.now - 0.01, learned=learner.learning))
-        except profiling._Finished:
+        except profiler._Finished:
             return seen
     pytest.fail("the profile never finished")
 

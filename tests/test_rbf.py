@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from robotctl.build import build
-from robotctl.config import RunConfig, RunSpec
 from robotctl.errors import ConfigError
 from robotctl.learners import Experience, RBFConfig, load_checkpoint, make_learner
 from robotctl.learners.rbf import RBFLearner
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig, RunSpec
 from robotctl.tasks import ObstacleConfig
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from robotctl.cli import build_parser, main
-from robotctl.store import RunStore
+from robotctl.runs.store import RunStore
 from tests.components import missing
 
 REPO = Path(__file__).resolve().parents[1]

@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from robotctl.build import build
-from robotctl.config import RunConfig, RunSpec
 from robotctl.errors import ConfigError
-from robotctl.explore import ExploreConfig
 from robotctl.learners import RBFConfig
-from robotctl.reflexes import Reflexes
+from robotctl.loop.explore import ExploreConfig
+from robotctl.loop.reflexes import Reflexes
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig, RunSpec
 from robotctl.tasks import ObstacleConfig, ObstacleTask, WallConfig, WallTask
 from robotctl.tasks.base import Start
 

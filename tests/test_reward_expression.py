@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robotctl.config import load_config, with_line
 from robotctl.errors import ConfigError
 from robotctl.reward.expression import EstimatorSpec, RewardConfig, compile_reward
+from robotctl.runs.config import load_config, with_line
 
 IR = EstimatorSpec(sensor="ir")
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from robotctl.errors import ConfigError
-from robotctl.reward.arm_bounds import ARM_RF, analytic_parameters
+from robotctl.experiments.arm_bounds import ARM_RF, analytic_parameters
 from robotctl.reward.expression import EstimatorSpec, RewardConfig, compile_reward
 from robotctl.reward.tuning import UPA, UPAConfig, analytic_threshold
 from sim_backend.arm import PlanarArm

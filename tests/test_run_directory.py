@@ -16,13 +16,13 @@ from pathlib import Path
 
 import pytest
 
-from robotctl.build import build
-from robotctl.checkpoint import read_extra
 from robotctl.cli import main
-from robotctl.config import RunConfig, RunSpec
+from robotctl.common.atomic_files import read_extra
 from robotctl.errors import ConfigError
 from robotctl.learners import load_checkpoint
-from robotctl.store import RunStore
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig, RunSpec
+from robotctl.runs.store import RunStore
 from robotctl.tasks import CentreConfig
 
 REPO = Path(__file__).resolve().parents[1]
@@ -206,8 +206,8 @@ def test_every_file_a_run_writes_is_strict_json_and_follows_the_umask(tmp_path):
 
 
 def test_an_episode_that_starts_lost_is_written_as_null_not_nan(tmp_path):
-    from robotctl.checkpoint import write_json
-    from robotctl.loop import EpisodeResult
+    from robotctl.common.atomic_files import write_json
+    from robotctl.loop.controller import EpisodeResult
 
     lost = EpisodeResult(index=0, steps=0, final_distance=float("nan"),
                          mean_distance=float("nan"), return_=0.0, outcome="lost",

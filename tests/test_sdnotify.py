@@ -1,4 +1,4 @@
-"""robotctl.sdnotify against real AF_UNIX datagram sockets, as systemd's would be."""
+"""robotctl.daemon.sdnotify against real AF_UNIX datagram sockets, as systemd's would be."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from collections.abc import Iterator
 
 import pytest
 
-from robotctl import sdnotify
-from robotctl.sdnotify import Notifier
+from robotctl.daemon import sdnotify
+from robotctl.daemon.sdnotify import Notifier
 
 
 def _receiver(address: str) -> socket.socket:
@@ -100,11 +100,11 @@ def test_a_failed_send_returns_false_and_is_logged_once(tmp_path, caplog, addres
     if address == "missing":
         address = str(tmp_path / "no-such-socket")
     notifier = Notifier(address)
-    with caplog.at_level(logging.DEBUG, logger="robotctl.sdnotify"):
+    with caplog.at_level(logging.DEBUG, logger="robotctl.daemon.sdnotify"):
         assert notifier.ready() is False
         assert notifier.watchdog() is False
         assert notifier.status("still here") is False
-    records = [r for r in caplog.records if r.name == "robotctl.sdnotify"]
+    records = [r for r in caplog.records if r.name == "robotctl.daemon.sdnotify"]
     assert len(records) == 1
     assert records[0].levelno == logging.DEBUG
 

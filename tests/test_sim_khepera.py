@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from drivers import DriverError, Sensors, open_driver
-from robotctl.build import build, build_env, stored_config
-from robotctl.config import RunConfig, RunSpec
 from robotctl.errors import ConfigError
-from robotctl.reward.experiments import acceptable
+from robotctl.experiments.khepera import acceptable
 from robotctl.reward.expression import EstimatorSpec, RewardConfig
-from robotctl.store import RunStore
+from robotctl.runs.build import build, build_env, stored_config
+from robotctl.runs.config import RunConfig, RunSpec
+from robotctl.runs.store import RunStore
 from robotctl.tasks import ObstacleConfig, ObstacleTask, WallConfig, WallTask
 from sim_backend.scenarios import SCENARIOS
 from sim_backend.sensors import KHEPERA_ANGLES_DEG

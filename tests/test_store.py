@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from robotctl.errors import ConfigError, StoreError
-from robotctl.store import SCHEMA_VERSION, RunDirectory, RunStore
+from robotctl.runs.directory import RunDirectory
+from robotctl.runs.store import SCHEMA_VERSION, RunStore
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -244,7 +245,7 @@ _KILLED_WRITER = """
 import sys, time
 from pathlib import Path
 import numpy as np
-from robotctl.store import RunStore
+from robotctl.runs.store import RunStore
 
 n = int(sys.argv[2])
 store = RunStore.create(Path(sys.argv[1]), config={}, seed=1, versions={})
@@ -420,7 +421,7 @@ def test_unwritable_directory_even_for_root():
 _LOCK_HOLDER = """
 import sys, time
 from pathlib import Path
-from robotctl.store import RunDirectory
+from robotctl.runs.directory import RunDirectory
 d = RunDirectory(Path(sys.argv[1]))
 print("locked", flush=True)
 time.sleep(60)

@@ -13,10 +13,10 @@ import threading
 import time
 from pathlib import Path
 
-from robotctl.config import RunConfig, RunSpec
-from robotctl.experiment import corridor_config, run_trial
-from robotctl.store import RunStore
-from robotctl.supervisor import SupervisorTable
+from robotctl.experiments.corridor import corridor_config, run_trial
+from robotctl.runs.config import RunConfig, RunSpec
+from robotctl.runs.store import RunStore
+from robotctl.supervised.supervisor import SupervisorTable
 from robotctl.tasks.corridor import CorridorTask
 from sim_backend.corridor import CORRIDOR_ROUTE
 

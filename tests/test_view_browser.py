@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from robotctl.cli import main
-from robotctl.control import request
+from robotctl.daemon.control import request
 from tests.browser import Chromium, ViewProcess, require_browser
 from tests.daemon_harness import Daemon
 

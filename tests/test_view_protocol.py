@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from robotctl.control import MAX_LINE, encode_request, request
+from robotctl.daemon.control import MAX_LINE, encode_request, request
 from robotctl.errors import ConfigError
 from tests.daemon_harness import FAST, REPO, Daemon
 

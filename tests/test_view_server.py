@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from robotctl.cli import main
-from robotctl.control import ControlServer
+from robotctl.daemon.control import ControlServer
 from tests.browser import ViewProcess, require_aiohttp
 
 PAGES = ("/", "/view.js", "/view.css", "/api/snapshot", "/api/episodes?since=0", "/nothing")

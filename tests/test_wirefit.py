@@ -17,8 +17,9 @@ from robotctl.learners import (
     load_checkpoint,
     make_learner,
 )
-from robotctl.learners.wirefit import ACTIVATIONS, WireNet, td_target, wire_q, wire_q_grad
-from robotctl.learning import LearnerError, LearnerThread
+from robotctl.learners.wire_net import ACTIVATIONS, WireNet, wire_q, wire_q_grad
+from robotctl.learners.wirefit import td_target
+from robotctl.loop.learner_thread import LearnerError, LearnerThread
 
 C, EPS = 0.05, 1e-3
 

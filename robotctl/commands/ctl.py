@@ -7,7 +7,7 @@ import json
 import os
 from pathlib import Path
 
-from robotctl.control import COMMANDS, request
+from robotctl.daemon.control import COMMANDS, request
 
 HELP = "send status, pause, resume, stop or reset-done to a running robotctl daemon"
 EXAMPLE = "robotctl ctl status --socket /run/robotctl/robotctl.sock"

@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from drivers.base import check_wheel, open_driver
-from robotctl.clock import clock_for
+from drivers.base import check_wheel, clock_for, open_driver
 from robotctl.errors import ConfigError
 
 HELP = "drive the wheels at fixed normalised speeds for a few seconds, then stop"

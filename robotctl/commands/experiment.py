@@ -1,11 +1,12 @@
 """``robotctl experiment``: the seeds' experiments, simulated, one subcommand each.
 
-* ``corridor``: seeds 001/002's alpha study with a supervisor (:mod:`robotctl.experiment`);
+* ``corridor``: seeds 001/002's alpha study with a supervisor
+(:mod:`robotctl.experiments.corridor`);
 * ``wall-following``, ``obstacle-avoidance``: seed 000's Khepera comparisons
-  (:mod:`robotctl.reward.experiments`): a JSON table and a PNG of the Dynamic-UPA observers and
+  (:mod:`robotctl.experiments.khepera`): a JSON table and a PNG of the Dynamic-UPA observers and
   theta over time (the first run of each variant that has them);
 * ``arm-bounds``: seed 000's arm learning to keep off its joint limits with the analytic RF
-  parameters (:mod:`robotctl.reward.arm_bounds`): a JSON and a PNG of the training indicators.
+  parameters (:mod:`robotctl.experiments.arm_bounds`): a JSON and a PNG of the training indicators.
 """
 
 from __future__ import annotations
@@ -18,14 +19,14 @@ import textwrap
 import time
 from pathlib import Path
 
-from robotctl.checkpoint import write_json
 from robotctl.commands import check_out
-from robotctl.config import load_config
+from robotctl.common.atomic_files import write_json
 from robotctl.errors import ConfigError
-from robotctl.experiment import make_supervisor, study
-from robotctl.plots import arm_curves, upa_trajectories
-from robotctl.reward.arm_bounds import arm_bounds
-from robotctl.reward.experiments import obstacle_avoidance, wall_following
+from robotctl.experiments.arm_bounds import arm_bounds
+from robotctl.experiments.corridor import make_supervisor, study
+from robotctl.experiments.khepera import obstacle_avoidance, wall_following
+from robotctl.plots import arm_curves, goal_curves, upa_trajectories
+from robotctl.runs.config import load_config
 
 HELP = ("reproduce the seeds' experiments in the simulator: the supervised corridor study "
         "(corridor), seed 000's Khepera comparisons (wall-following, obstacle-avoidance) or its "
@@ -169,10 +170,8 @@ def _corridor(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="robotctl-supervisor-") as tmp:
         supervisor = args.supervisor
         if supervisor is None:
-            from sim_backend.corridor import CORRIDOR_ROUTE
-
             supervisor = Path(tmp) / "supervisor.json"
-            outcome = make_supervisor(base, CORRIDOR_ROUTE, supervisor)
+            outcome = make_supervisor(base, supervisor)
             print(f"supervisor: systematic fill + the scripted route ({outcome or 'no goal'})",
                   file=sys.stderr)
         results = study(base, alphas=alphas, trials=args.trials, episodes=args.episodes,
@@ -181,8 +180,6 @@ def _corridor(args: argparse.Namespace) -> int:
     results["wall_s"] = round(time.monotonic() - t0, 1)
     args.json.write_text(json.dumps(results, indent=1) + "\n")
     if args.plot is not None:
-        from robotctl.plots import goal_curves
-
         goal_curves(results, args.plot, title="corridor" + (" with obstacles" * args.obstacles))
     b = results["baseline"]
     print(f"{'condition':<28} {'fastest s':>9} {'mean s':>8} {'sd s':>7} {'goal n':>7} "

@@ -13,7 +13,7 @@ from robotctl.commands import check_out
 from robotctl.errors import ConfigError
 from robotctl.learners import load_checkpoint
 from robotctl.plots import error_curves, headline, learning_curve, value_surface
-from robotctl.reward.params import RF_TASKS
+from robotctl.tasks import RF_TASKS
 
 HELP = ("plot a learned Q surface over the 2-D action space (value), learning curves (curve) or "
         "parameter-test error curves (errors)")
@@ -101,7 +101,7 @@ def read_summary(path: Path) -> dict:
 
     A summary is ``{"task", "learner", "seed", "episodes": [{"index", "final_distance", ...}]}``
     with at least one episode; ``final_distance`` is a number or null (an episode that started
-    lost). An RF task's episodes (:data:`~robotctl.reward.params.RF_TASKS`) are drawn by their
+    lost). An RF task's episodes (:data:`~robotctl.tasks.RF_TASKS`) are drawn by their
     ``return``, which must be a number.
 
     Raises:

@@ -1,11 +1,11 @@
 """``robotctl profile``: latency of every stage of the control step, learner idle then busy.
 
-Builds the run with :func:`robotctl.build.build` (no run directory, the realtime clock) on the
+Builds the run with :func:`robotctl.runs.build.build` (no run directory, the realtime clock) on the
 robot ``--driver`` names, runs the agent loop for ``--seconds``, half with the learner idle and
 half learning, and reports p50/p90/p99/p99.9 per stage, the loop time beyond the action, the age
 of the sensing when its wheel command goes out, the read of the newest model (``swap``) and the
-learner's update and publication (:mod:`robotctl.profiling`): a table on stdout, the figures as
-JSON (``--json``) and their histograms as a PNG (``--png``).
+learner's update and publication (:mod:`robotctl.profiling.profiler`): a table on stdout, the
+figures as JSON (``--json``) and their histograms as a PNG (``--png``).
 
 On the simulator the action time is 0.02 s unless ``--action-time`` or the config's
 ``[loop] action_time_s`` says otherwise, so that a minute holds a few thousand steps; on a robot it
@@ -23,14 +23,17 @@ import tomllib
 from pathlib import Path
 
 from drivers.base import SCHEMES, DriverURL
-from robotctl.build import build, versions
-from robotctl.checkpoint import write_json
 from robotctl.commands import check_out
-from robotctl.config import RunConfig, load_config
-from robotctl.env import LoopConfig
+from robotctl.common.atomic_files import write_json
 from robotctl.errors import ConfigError
 from robotctl.learners import LEARNERS
-from robotctl.profiling import draw_histograms, profile, report, table
+from robotctl.loop.env import LoopConfig
+from robotctl.plots import profile_histograms
+from robotctl.profiling.profiler import profile
+from robotctl.profiling.report import report, table
+from robotctl.runs.build import build
+from robotctl.runs.config import RunConfig, load_config
+from robotctl.runs.run import versions
 from robotctl.tasks import TASKS
 from robotctl.tasks.base import Start
 
@@ -142,8 +145,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--json {args.json}: cannot write: {e}") from e
     if args.png is not None:
         moves = data["motion"]["p50_ms"]
-        draw_histograms(result, args.png, title=f"{data['driver']}, {data['learner']}, action "
-                        f"{'-' if moves is None else f'{moves:.4g}'} ms (p50)")
+        profile_histograms(result, args.png, title=f"{data['driver']}, {data['learner']}, action "
+                           f"{'-' if moves is None else f'{moves:.4g}'} ms (p50)")
     print(table(data))
     print(f"wrote {args.json}" + (f" and {args.png}" if args.png else ""))
     return 0

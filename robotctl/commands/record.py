@@ -1,7 +1,7 @@
 """``robotctl record``: transitions under a fully random policy, for the offline parameter test.
 
-An ordinary run (:func:`robotctl.build.build` with the ``random`` learner, which acts uniformly at
-random and learns nothing) into an ordinary run directory: ``run.db`` with the configuration,
+An ordinary run (:func:`robotctl.runs.build.build` with the ``random`` learner, which acts uniformly
+at random and learns nothing) into an ordinary run directory: ``run.db`` with the configuration,
 versions, seed and every experience, ``summary.json``. It stops after ``--samples`` experiences,
 in the middle of an episode if need be: that last episode's experiences are kept in ``run.db``
 (every one of them is a whole transition) but it has no episode row, as in a run stopped by a
@@ -16,11 +16,11 @@ import contextlib
 import dataclasses
 from pathlib import Path
 
-from robotctl.build import build
-from robotctl.config import load_config
+from robotctl.common.progress import Progress
 from robotctl.errors import ConfigError
-from robotctl.loop import StepRecord
-from robotctl.progress import Progress
+from robotctl.loop.controller import StepRecord
+from robotctl.runs.build import build
+from robotctl.runs.config import load_config
 from robotctl.tasks import TASKS
 
 HELP = (

@@ -7,8 +7,8 @@ import os
 import signal
 from pathlib import Path
 
-from robotctl.config import load_config
-from robotctl.service import Daemon
+from robotctl.daemon.service import Daemon
+from robotctl.runs.config import load_config
 
 HELP = ("learn on the robot as a daemon: resume the run in its directory, serve the control "
         "socket, notify systemd, reconnect when the link is lost; SIGTERM stops it cleanly")

@@ -9,8 +9,7 @@ import math
 import os
 import sys
 
-from drivers.base import Sensors, open_driver
-from robotctl.clock import clock_for
+from drivers.base import Sensors, clock_for, open_driver
 from robotctl.errors import ConfigError
 
 HELP = "print sensor readings, one line per read, until --seconds have passed or Ctrl-C"

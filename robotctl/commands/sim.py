@@ -10,17 +10,18 @@ import sys
 import time
 from pathlib import Path
 
-from robotctl.build import SUMMARY, TIMING, build, stored_config
-from robotctl.config import CLOCKS, RunConfig, load_config
-from robotctl.control import ControlServer
+from robotctl.common.progress import Progress
+from robotctl.daemon.control import ControlServer
+from robotctl.daemon.live import LiveRun, StopRequested
 from robotctl.errors import ConfigError
 from robotctl.learners import LEARNERS
-from robotctl.live import LiveRun, StopRequested
-from robotctl.loop import EpisodeResult
+from robotctl.loop.controller import EpisodeResult
 from robotctl.plots import learning_curve
-from robotctl.progress import Progress
-from robotctl.reward.params import RF_TASKS, with_rf_params
-from robotctl.tasks import TASKS
+from robotctl.runs.build import build, stored_config
+from robotctl.runs.config import CLOCKS, RunConfig, load_config
+from robotctl.runs.rf_params import with_rf_params
+from robotctl.runs.run import SUMMARY, TIMING
+from robotctl.tasks import RF_TASKS, TASKS
 
 HELP = (
     "learn a task in the pymunk simulator, headless; writes run.db, summary.json, timing.json, "

@@ -30,15 +30,15 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.build import build, build_env
 from robotctl.commands import check_out
-from robotctl.config import RunConfig, load_config
-from robotctl.deds import ACTIONS, Deds
-from robotctl.env import RobotEnv
 from robotctl.errors import ConfigError, RobotctlError
-from robotctl.explore import Choice, Reviewed
-from robotctl.supervisor import SupervisorTable
-from robotctl.tasks.corridor import action_code, action_vector
+from robotctl.loop.env import RobotEnv
+from robotctl.loop.explore import Choice, Reviewed
+from robotctl.runs.build import build, build_env
+from robotctl.runs.config import RunConfig, load_config
+from robotctl.supervised.actions import ACTIONS, action_code, action_vector
+from robotctl.supervised.deds import Deds
+from robotctl.supervised.supervisor import SupervisorTable
 
 HELP = "drive the corridor task's moves with the arrow keys and record a supervisor table"
 EXAMPLE = "robotctl teleop --driver 'sim://corridor?seed=0' --record supervisor.json"

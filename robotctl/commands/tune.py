@@ -15,16 +15,16 @@ import sys
 import time
 from pathlib import Path
 
-from robotctl.checkpoint import write_json
 from robotctl.commands import check_out
 from robotctl.commands.evaluate import check_counts
+from robotctl.common.atomic_files import write_json
+from robotctl.common.progress import Progress
 from robotctl.errors import ConfigError
 from robotctl.offline import data as offline_data
 from robotctl.offline.annealing import Schedule
 from robotctl.offline.executors import EXECUTORS, MissingExtra, open_executor
 from robotctl.offline.space import OFFLINE_LEARNERS
 from robotctl.offline.sweep import Sweep, state_path
-from robotctl.progress import Progress
 
 HELP = (
     "tune a learner's parameters by simulated annealing on the offline parameter test, on "

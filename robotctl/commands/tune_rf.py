@@ -4,7 +4,7 @@ penalties in the proportions ``--p-plus`` and ``--p-minus`` (seed 000, sec. 3.4)
 ``--method upa`` drives random actions (the simulator by default, ``--driver URL`` a robot),
 from a new start every ``--episode-steps``, and runs UPA (:mod:`robotctl.reward.tuning`) until
 it stops; ``--method analytic`` solves the linear case
-(:func:`robotctl.reward.exploration.analytic_parameters`). Either way the parameters are then
+(:func:`robotctl.reward.tuning.analytic_parameters`). Either way the parameters are then
 measured over ``--measure`` further random steps with the parameters fixed. ``--json FILE`` is
 also a parameter file for ``robotctl sim --rf-params FILE``.
 """
@@ -17,14 +17,14 @@ import sys
 import time
 from pathlib import Path
 
-from robotctl.build import build
-from robotctl.checkpoint import write_json
 from robotctl.commands import check_out
-from robotctl.config import load_config
+from robotctl.common.atomic_files import write_json
 from robotctl.errors import ConfigError
-from robotctl.reward.exploration import analytic_parameters, measure, tune_upa, tuned_parameters
-from robotctl.reward.params import RF_TASKS
-from robotctl.reward.tuning import UPAConfig
+from robotctl.loop.rf_tuning import measure, tune_upa
+from robotctl.reward.tuning import UPAConfig, analytic_parameters, tuned_parameters
+from robotctl.runs.build import build
+from robotctl.runs.config import load_config
+from robotctl.tasks import RF_TASKS
 
 HELP = ("tune a task's reward-function parameters (analytic or UPA) so that random exploration "
         "gets rewards and penalties in given proportions; writes a JSON parameter file")

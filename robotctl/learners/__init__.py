@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.checkpoint import load_npz
+from robotctl.common.atomic_files import load_npz
 from robotctl.errors import CheckpointError, ConfigError
 from robotctl.learners.base import Experience, Learner, Policy, WirePolicy
 from robotctl.learners.rbf import RBFConfig, RBFLearner

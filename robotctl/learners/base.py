@@ -83,4 +83,4 @@ class Learner(ABC):
     @abstractmethod
     def save(self, path: Path, *, extra: dict | None = None) -> None:
         """Write a checkpoint atomically (write a temporary file, then rename); ``extra`` is kept
-        beside the model for the caller (:func:`robotctl.checkpoint.read_extra`)."""
+        beside the model for the caller (:func:`robotctl.common.atomic_files.read_extra`)."""

@@ -24,7 +24,7 @@ action: that is how the seed's network leaves an action that bumps.
 
 The select rule across the frozen-policy design: a snapshot never changes the network, so its
 ``greedy`` answers a situation no unit accepts with a uniform random action (from the
-snapshot's own stream, :func:`robotctl.seeding.generator` ``(seed, "learner", n)`` for the
+snapshot's own stream, :func:`robotctl.common.seeding.generator` ``(seed, "learner", n)`` for the
 ``n``-th snapshot, so a seed replays exactly; a checkpoint keeps ``n``, and the restored
 learner's first snapshot, the policy the saved one was executing, takes that number again, so a
 resumed run replays too), and :meth:`RBFLearner.learn` adds the select unit
@@ -39,11 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.checkpoint import save_npz
-from robotctl.checks import finite, require
+from robotctl.common.atomic_files import save_npz
+from robotctl.common.checks import finite, require
+from robotctl.common.seeding import generator
 from robotctl.errors import CheckpointError
 from robotctl.learners.base import Experience, Learner, check_dims
-from robotctl.seeding import generator
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,7 @@ class RBFConfig:
     max_units: int = 5000
     """Units the network may grow to, >= 1 (past it the nearest unit is updated anyway)."""
     reflexes: bool = False
-    """Drive with the seed's two learning reflexes (:mod:`robotctl.reflexes`; steering tasks
+    """Drive with the seed's two learning reflexes (:mod:`robotctl.loop.reflexes`; steering tasks
     only, training episodes only). Off by default: here they raised the collisions in
     training and in the greedy test (README, "Reward-function design")."""
     no_signal: float = 0.05

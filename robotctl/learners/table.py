@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.checkpoint import save_npz
-from robotctl.checks import require
+from robotctl.common.atomic_files import save_npz
+from robotctl.common.checks import require
 from robotctl.errors import CheckpointError, ConfigError
 from robotctl.learners.base import Experience, Learner, check_dims
 

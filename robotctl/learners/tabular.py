@@ -1,8 +1,8 @@
 """One-step tabular Q-learning over discrete states and actions, with action masks (seeds 001/002).
 
 Not :mod:`robotctl.learners.table` (which rasterises continuous states and actions): here a
-state is an integer code (:mod:`robotctl.deds`) and an action one of a few discrete moves, the
-task's action vectors (:func:`robotctl.tasks.corridor.action_code`). The update::
+state is an integer code (:mod:`robotctl.supervised.deds`) and an action one of a few discrete
+moves, the task's action vectors (:func:`robotctl.supervised.actions.action_code`). The update::
 
     Q(s, a) <- Q(s, a) + alpha (r + gamma max_{a' allowed in s'} Q(s', a') - Q(s, a))
 
@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.checkpoint import save_npz
-from robotctl.checks import finite, require
+from robotctl.common.atomic_files import save_npz
+from robotctl.common.checks import finite, require
 from robotctl.errors import CheckpointError, ConfigError
 from robotctl.learners.base import Experience, Learner
-from robotctl.tasks.corridor import action_code, action_vector
+from robotctl.supervised.actions import action_code, action_vector
 
 
 @dataclass(frozen=True)

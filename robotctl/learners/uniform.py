@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.checkpoint import save_npz
+from robotctl.common.atomic_files import save_npz
 from robotctl.errors import CheckpointError
 from robotctl.learners.base import Experience, Learner, check_dims
 

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from robotctl import seeding
+from robotctl.common import seeding
 from robotctl.offline.space import index_state, params_of, space
 
 

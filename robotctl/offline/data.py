@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from robotctl.errors import ConfigError, StoreError
-from robotctl.store import RunStore
+from robotctl.runs.store import RunStore
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from robotctl import seeding
+from robotctl.common import seeding
 from robotctl.learners import Experience, make_learner
 from robotctl.offline.data import Transitions
 from robotctl.offline.space import learner_config

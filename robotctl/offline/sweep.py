@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from robotctl.checkpoint import write_json
+from robotctl.common.atomic_files import write_json
 from robotctl.errors import ConfigError
 from robotctl.offline import paramtest
 from robotctl.offline.annealing import Schedule, anneal, best

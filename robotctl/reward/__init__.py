@@ -1,2 +1,2 @@
-"""Reward-function design (seed 000): RF expressions, their tuning (analytic, UPA, Dynamic-UPA)
-and the Khepera experiments built on them."""
+"""Reward-function design (seed 000), pure: RF expressions (``expression``) and their tuning
+(``tuning``: analytic, UPA, the proportions an exploration measured). Imports nothing above it."""

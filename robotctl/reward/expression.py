@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robotctl.checks import finite, require
+from robotctl.common.checks import finite, require
 from robotctl.errors import ConfigError
 
 KINDS = ("integral", "minimum", "maximum")

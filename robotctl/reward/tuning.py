@@ -20,6 +20,10 @@ penalised (-1), the rest ``p0 = 1 - p_plus - p_minus`` null.
   rule (within 0.05 for 50 consecutive iterations) would almost never be met.
 * **Dynamic-UPA**: the same updates during learning (``stop=False``), targets the proportions
   wanted at the end; :attr:`UPA.trajectory` records theta and the observers per iteration.
+
+:func:`make_upa` sets a UPA over an RF's tunable pair (:func:`tuned_parameters`) and
+:func:`analytic_parameters` applies the analytic method to an RF; driving a robot to feed them is
+:mod:`robotctl.loop.rf_tuning`'s.
 """
 
 from __future__ import annotations
@@ -28,8 +32,9 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from robotctl.checks import finite, require
+from robotctl.common.checks import finite, require
 from robotctl.errors import ConfigError
+from robotctl.reward.expression import RewardFunction
 
 
 def uniform_line(low: float, high: float, direction: int, steps: int) -> tuple[float, float]:
@@ -231,3 +236,70 @@ class UPA:
         self.converged = self.within >= cfg.patience  # step 5
         self.trajectory.append(UPAState(self.iterations, self.theta_plus, self.theta_minus,
                                         n_plus, n_minus))
+
+
+@dataclass(frozen=True)
+class Proportions:
+    """Rewards and penalties counted over ``steps`` random steps (and the bumps a simulator
+    counted meanwhile, or None)."""
+
+    plus: float
+    minus: float
+    steps: int
+    collisions: int | None = None
+
+
+def tuned_parameters(rf: RewardFunction) -> tuple[str, str]:
+    """The names of theta+ (the one parameter of c+) and theta- (of c-).
+
+    Raises ConfigError unless each list has exactly one parameter, monotonic in it.
+    """
+    names = {"positive": [], "negative": []}
+    for name in rf.parameters:
+        try:
+            names[rf.list_of(name)].append(name)
+        except ConfigError:
+            continue  # unused or not monotonic: not tunable, left as it is
+    for where, found in names.items():
+        if len(found) != 1:
+            raise ConfigError(f"reward.{where}: tuning needs exactly one monotonic parameter in "
+                              f"the list, found {len(found)} ({', '.join(found) or 'none'})")
+    return names["positive"][0], names["negative"][0]
+
+
+def make_upa(rf: RewardFunction, config: UPAConfig, *, sensor_range: tuple[float, float],
+             components: int, stop: bool = True) -> tuple[UPA, str, str]:
+    """A UPA over ``rf``'s theta+ and theta- (:func:`tuned_parameters`, also returned), from
+    their current values, each kept in its estimator's range for a sensor of ``components``
+    readings in ``sensor_range``."""
+    plus, minus = tuned_parameters(rf)
+    upa = UPA(config, theta_plus=rf.parameters[plus], theta_minus=rf.parameters[minus],
+              direction_plus=rf.direction(plus), direction_minus=rf.direction(minus), stop=stop,
+              range_plus=rf.range(plus, *sensor_range, components),
+              range_minus=rf.range(minus, *sensor_range, components))
+    return upa, plus, minus
+
+
+def analytic_parameters(rf: RewardFunction, p_plus: float, p_minus: float) -> dict[str, float]:
+    """theta+ and theta- by the analytic method, for an RF whose lists are each one constraint
+    on a *linear* estimator: one sensor component ``s`` in [0, 1] (normalised readings) times
+    its weight, no difference. Under its hypothesis (situations uniform, so ``g`` uniform over
+    its range) the proportion is linear in theta (:func:`uniform_line`).
+
+    Raises ConfigError for any other RF (use UPA).
+    """
+    out = {}
+    for name, p, node in zip(tuned_parameters(rf), (p_plus, p_minus), (rf.positive, rf.negative),
+                             strict=True):
+        while node.kind == "not":
+            node = node.args[0]
+        spec = rf.estimators[node.constraint.estimator].spec if node.kind == "leaf" else None
+        if spec is None or len(spec.index) != 1 or spec.difference or spec.absolute:
+            raise ConfigError(f"reward.parameters.{name}: the analytic method needs its list to "
+                              "be one constraint on one sensor component (a linear estimator, "
+                              "no difference): use --method upa")
+        w = spec.weights[0] if spec.weights else 1.0
+        steps = 1000  # the counts' scale cancels out
+        out[name] = analytic_threshold(
+            *uniform_line(min(0.0, w), max(0.0, w), rf.direction(name), steps), p, steps)
+    return out

@@ -7,9 +7,10 @@ from robotctl.tasks.obstacle import ObstacleConfig, ObstacleTask
 from robotctl.tasks.wall import WallConfig, WallTask
 
 TASKS = ("centre", "corridor", "obstacle", "wall")
+RF_TASKS = ("obstacle", "wall")  # the tasks whose reward is an RF expression (seed 000)
 
 __all__ = [
-    "TASKS", "CentreConfig", "CentreTask", "CorridorConfig", "CorridorTask", "Detections",
-    "ObstacleConfig", "ObstacleTask", "Observation", "Senses", "Start", "Task", "WallConfig",
-    "WallTask",
+    "RF_TASKS", "TASKS", "CentreConfig", "CentreTask", "CorridorConfig", "CorridorTask",
+    "Detections", "ObstacleConfig", "ObstacleTask", "Observation", "Senses", "Start", "Task",
+    "WallConfig", "WallTask",
 ]

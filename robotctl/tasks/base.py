@@ -1,9 +1,9 @@
-"""The task contract :class:`robotctl.env.RobotEnv` runs.
+"""The task contract :class:`robotctl.loop.env.RobotEnv` runs.
 
 A task declares what it senses (:class:`Senses`), gives each episode's start (:class:`Start`),
 turns each step's sensing into an :class:`Observation`, and carries out its own actions through a
-:class:`~robotctl.motion.Motion` (timed wheels, a move completed by odometry, ...). The env stops
-the robot and senses after every action; a task never does.
+:class:`~robotctl.tasks.motion.Motion` (timed wheels, a move completed by odometry, ...). The env
+stops the robot and senses after every action; a task never does.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drivers.base import Pose, Sensors
-from robotctl.deds import Deds
 from robotctl.errors import ConfigError
-from robotctl.motion import Motion
+from robotctl.supervised.deds import Deds
+from robotctl.tasks.motion import Motion
 
 Detections = dict[str, tuple[float, float] | None]
 """Colour name -> centroid (x, y) in full-resolution pixels, or None when not seen."""
@@ -49,8 +49,8 @@ class Senses:
 class Start:
     """Where an episode starts: a robot pose, or for landmark tasks where the landmark appears.
 
-    A simulator places the robot there; on a real robot a :class:`~robotctl.env.Resetter` asks a
-    person to.
+    A simulator places the robot there; on a real robot a :class:`~robotctl.loop.env.Resetter` asks
+    a person to.
 
     Attributes:
         label: how a person is told, e.g. "orientation 2 (90 deg)".
@@ -105,10 +105,11 @@ class Task(ABC):
     steps_per_episode: int
     senses: Senses
     deds: Deds | None = None
-    """Discrete-event tasks: their state layout and action mask (:mod:`robotctl.deds`)."""
+    """Discrete-event tasks: their state layout and action mask
+    (:mod:`robotctl.supervised.deds`)."""
     uses_camera: bool = True
     """Whether the task may need the camera (false: the env opens none; ``senses.colours`` is
-    empty). :func:`robotctl.build.build_env` opens one only if this holds and the task senses
+    empty). :func:`robotctl.runs.build.build_env` opens one only if this holds and the task senses
     colours."""
 
     @abstractmethod

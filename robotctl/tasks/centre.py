@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.base import Sensors
-from robotctl.checks import finite, require
-from robotctl.motion import Motion
+from robotctl.common.checks import finite, require
 from robotctl.tasks.base import Detections, Observation, Senses, Start, Task
+from robotctl.tasks.motion import Motion
 
 MAX_IN_VIEW_REWARD = math.hypot(0.5, 0.5)
 

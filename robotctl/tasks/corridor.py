@@ -1,11 +1,11 @@
 """Seeds 001/002's task: follow a corridor route to a goal, one completed move per step.
 
-State: the discrete-event state code of :mod:`robotctl.deds` (default the seeds' 10 bits) as a
-1-vector. Actions: four discrete moves, carried out to completion (stop-and-go): Stop (wheels
+State: the discrete-event state code of :mod:`robotctl.supervised.deds` (default the seeds' 10 bits)
+as a 1-vector. Actions: four discrete moves, carried out to completion (stop-and-go): Stop (wheels
 still for ``stop_s``), Forward (``forward_m`` by odometry), Right and Left (turn until the
 odometry heading reaches the next multiple of 45 degrees, so turning errors do not add up).
 An action is a 1-vector in [-1, 1] like every task's: code ``k`` of 4 is the centre of the
-k-th quarter, ``-1 + (2k + 1) / 4`` (:func:`action_vector`, :func:`action_code`).
+k-th quarter, ``-1 + (2k + 1) / 4`` (:mod:`robotctl.supervised.actions`).
 
 Scale: the seeds' Pioneer 2-AT moved 500 mm with thresholds of 1.0 m and 1.45 m and a 3 m goal
 region; ``scale`` (default 0.2, a Thymio: 100 mm moves, 0.2 m and 0.29 m thresholds, 0.6 m goal
@@ -35,24 +35,14 @@ from pathlib import Path
 import numpy as np
 
 from drivers.base import Driver, Sensors, Simulation
-from robotctl.checks import finite, require
-from robotctl.deds import ACTIONS, Deds, DedsSpec
+from robotctl.common.checks import finite, require
 from robotctl.errors import ConfigError
-from robotctl.motion import Motion
+from robotctl.supervised.actions import action_code
+from robotctl.supervised.deds import Deds, DedsSpec
 from robotctl.tasks.base import Detections, Observation, Senses, Start, Task
+from robotctl.tasks.motion import Motion
 
 TURN_RAD = math.pi / 4
-
-
-def action_vector(code: int) -> np.ndarray:
-    """The action vector of discrete action ``code`` (0 Stop, 1 Forward, 2 Right, 3 Left)."""
-    return np.array([-1.0 + (2 * int(code) + 1) / len(ACTIONS)])
-
-
-def action_code(action: np.ndarray) -> int:
-    """The discrete action an action vector in [-1, 1] stands for."""
-    a = float(np.asarray(action, dtype=float).reshape(-1)[0])
-    return int(np.clip(math.floor((a + 1.0) / 2.0 * len(ACTIONS)), 0, len(ACTIONS) - 1))
 
 
 def seeds_reward(step: int, outcome: str, *, n_max: int, step_time_s: float,

@@ -16,11 +16,11 @@ import math
 import numpy as np
 
 from drivers.base import Sensors
-from robotctl.checks import finite, require
+from robotctl.common.checks import finite, require
 from robotctl.errors import ConfigError, DriverError
-from robotctl.motion import Motion
 from robotctl.reward.expression import RewardConfig, RewardFunction, compile_reward
 from robotctl.tasks.base import Detections, Observation, Senses, Task
+from robotctl.tasks.motion import Motion
 
 IR_SENSORS = 8
 IR_FULL_SCALE = 1023.0
@@ -54,7 +54,7 @@ class SteeringTask(Task):
     uses_camera = False
     reflex_turn_rad = 0.0
     """The learning reflex's turn when nothing is in sight, rad (positive: to the left), before
-    the usual forward move (:mod:`robotctl.reflexes`)."""
+    the usual forward move (:mod:`robotctl.loop.reflexes`)."""
 
     def __init__(self, config) -> None:
         self.config = config

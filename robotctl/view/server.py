@@ -52,7 +52,7 @@ from typing import Any
 
 from aiohttp import web
 
-from robotctl.control import check_socket, encode_request
+from robotctl.daemon.control import check_socket, encode_request
 from robotctl.errors import ConfigError, ControlError
 
 log = logging.getLogger(__name__)

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from drivers.base import Frame
-from robotctl.checkpoint import load_npz, save_npz
+from robotctl.common.atomic_files import load_npz, save_npz
 from robotctl.errors import CalibrationError, CheckpointError
 from robotctl.vision.colour import DEFAULT_MIN_STD, ColourModel, chroma_pixels, yuv_to_hsv
 

@@ -15,8 +15,8 @@ from __future__ import annotations
 import dataclasses
 
 from robotctl.errors import CheckpointError
-from robotctl.loop import StepRecord
-from robotctl.reward.exploration import make_upa
+from robotctl.loop.controller import StepRecord
+from robotctl.reward.tuning import make_upa
 from robotctl.reward.expression import RewardFunction
 from robotctl.reward.tuning import UPAConfig
 

@@ -26,9 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.checkpoint import atomic_write
-from robotctl.deds import ACTIONS, HEADINGS, Deds
+from robotctl.common.atomic_files import atomic_write
 from robotctl.errors import ConfigError
+from robotctl.supervised.actions import ACTIONS
+from robotctl.supervised.deds import HEADINGS, Deds
 
 FORMAT = "robotctl-supervisor-1"
 

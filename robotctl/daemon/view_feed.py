@@ -6,7 +6,7 @@ Three parties:
   frame it sensed and the executing policy: one tuple into a latest-wins slot (a reference
   assignment, and an event set while a view is watching). Nothing is copied, encoded, queued or
   waited for; a slot nobody encodes is replaced by the next step's. While a view watches, the
-  env's timed holds are sliced (:mod:`robotctl.motion`) and :meth:`ViewFeed.previews` takes a
+  env's timed holds are sliced (:mod:`robotctl.tasks.motion`) and :meth:`ViewFeed.previews` takes a
   preview frame between slices, at most one per ``min_period_s``: the camera shows the robot
   moving, not only once per step. That capture is the control thread's one cost of a view (a
   simulated render, about 1 ms; a live camera's next frame), in time it would spend asleep.
@@ -19,7 +19,7 @@ Three parties:
   its time is spent in OpenCV calls that release the GIL.
 * the **control socket's server thread** calls :meth:`ViewFeed.snapshot` for a view's
   ``snapshot`` request: it marks the demand and returns the latest encoding, already JSON
-  (:class:`robotctl.control.RawJSON`), so answering costs a copy, not an encoding.
+  (:class:`robotctl.daemon.control.RawJSON`), so answering costs a copy, not an encoding.
 
 The encoding reads only the frame (cameras never write a frame after capturing it), the frozen
 policy snapshot (safe from any thread) and the record (frozen). A snapshot pairs the latest
@@ -44,10 +44,10 @@ import cv2
 import numpy as np
 
 from drivers.base import Camera, Frame
-from robotctl.control import RawJSON
+from robotctl.daemon.control import RawJSON
 from robotctl.learners.base import Policy
-from robotctl.loop import StepRecord
-from robotctl.motion import SLICE_S, HoldWatcher
+from robotctl.loop.controller import StepRecord
+from robotctl.tasks.motion import SLICE_S, HoldWatcher
 from robotctl.vision import ColourClassifier
 
 log = logging.getLogger(__name__)
@@ -196,7 +196,7 @@ class ViewFeed:
             self._wake.set()
 
     def previews(self, camera: Camera) -> HoldWatcher:
-        """What the env's :class:`~robotctl.motion.Motion` calls between the slices of a hold:
+        """What the env's :class:`~robotctl.tasks.motion.Motion` calls between the slices of a hold:
         while a view watches, a preview from ``camera`` at most every ``min_period_s``."""
         return _Previews(self, camera)
 

@@ -4,7 +4,7 @@
 terminated, truncated, info)``, without importing gymnasium. The env owns the driver, the optional
 camera and classifier, the task and the clock. One step:
 
-1. the task carries out the action through a :class:`~robotctl.motion.Motion`;
+1. the task carries out the action through a :class:`~robotctl.tasks.motion.Motion`;
 2. the env stops the motors and waits ``settle_time_s`` -- **always, and only here**, so the
    state the learner sees is the result of the action just taken (the seed's fix for the delayed
    state), whatever the task did and however it failed;
@@ -12,7 +12,7 @@ camera and classifier, the task and the clock. One step:
    task turns that into the observation and reward.
 
 Episode ``k`` starts where ``task.start`` says, drawn from that episode's own random stream
-(:mod:`robotctl.seeding`); a :class:`Resetter` gets the robot there: the simulator places it,
+(:mod:`robotctl.common.seeding`); a :class:`Resetter` gets the robot there: the simulator places it,
 a person is asked on a real robot (never from inside a step).
 
 ``info`` holds the task's metrics (e.g. ``distance``), ``outcome`` ("" until the episode ends),
@@ -35,12 +35,12 @@ from typing import Any, Protocol, TextIO
 import numpy as np
 
 from drivers.base import Camera, Driver, Frame, Simulation
-from robotctl import seeding
-from robotctl.checks import finite, require
-from robotctl.clock import Clock
+from drivers.clock import Clock
+from robotctl.common import seeding
+from robotctl.common.checks import finite, require
 from robotctl.errors import ConfigError, DriverError
-from robotctl.motion import Motion
 from robotctl.tasks.base import Observation, Start, Task
+from robotctl.tasks.motion import Motion
 from robotctl.vision import ColourClassifier
 
 log = logging.getLogger(__name__)
@@ -185,7 +185,7 @@ class RobotEnv:
             seed: new seed of the episode starts; episodes are counted from 0 again.
             options: ``{"episode": k}`` starts episode ``k`` (a resumed run continues there);
                 ``"evaluation": True`` draws its start and noise from the evaluation stream
-                instead of the training episodes' (:mod:`robotctl.seeding`).
+                instead of the training episodes' (:mod:`robotctl.common.seeding`).
 
         ``info["terminal"]`` is true when the start is already terminal (e.g. the landmark is out
         of view): step no further.
@@ -232,7 +232,7 @@ class RobotEnv:
     def undo(self) -> np.ndarray:
         """Undo the last action's forward move (the task's ``undo``), stop, settle and sense
         again; returns the new state. Not a step: nothing is counted or rewarded (the learning
-        reflex of :mod:`robotctl.reflexes`)."""
+        reflex of :mod:`robotctl.loop.reflexes`)."""
         try:
             self.task.undo(self.motion)
         finally:

@@ -45,11 +45,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robotctl.checks import finite, require
+from robotctl.common.checks import finite, require
 from robotctl.errors import ConfigError
+from robotctl.supervised.actions import ACTIONS
 
-ACTIONS = ("stop", "forward", "right", "left")
-"""Discrete actions by code."""
 HEADINGS = ("N", "S", "E", "W", "NE", "SE", "NW", "SW")
 """Heading bins by code (the seeds' order)."""
 _COMPASS = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")  # 45-degree steps CCW from East

@@ -12,7 +12,7 @@ import json
 import math
 from pathlib import Path
 
-from robotctl.config import RunConfig
+from robotctl.runs.config import RunConfig
 from robotctl.errors import ConfigError
 
 RF_TASKS = ("obstacle", "wall")

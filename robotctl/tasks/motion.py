@@ -2,7 +2,7 @@
 
 A task's :meth:`~robotctl.tasks.base.Task.act` gets a :class:`Motion` and uses it to drive:
 timed wheels (:meth:`Motion.drive`) or a move completed by odometry (:meth:`Motion.drive_until`).
-It never stops or senses for the step itself: :class:`robotctl.env.RobotEnv` stops the motors,
+It never stops or senses for the step itself: :class:`robotctl.loop.env.RobotEnv` stops the motors,
 waits the settle time and only then senses, in one place, whatever the task did.
 
 While a view watches, a timed move's hold is cut into slices of :data:`SLICE_S` and
@@ -25,7 +25,7 @@ from collections.abc import Callable
 from typing import Protocol
 
 from drivers.base import Driver, Sensors
-from robotctl.clock import Clock
+from drivers.clock import Clock
 from robotctl.errors import DriverTimeout
 
 

@@ -1,8 +1,8 @@
 """Range checks for configuration dataclasses: one rule per field, one message shape.
 
 A config's ``__post_init__`` calls :func:`require` per field; the message names the field and
-what was expected, and :func:`robotctl.config.from_mapping` prefixes the file and table, so a bad
-value in ``run.toml`` reads ``run.toml: centre.orientations: expected an integer >= 1, got 0``.
+what was expected, and :func:`robotctl.runs.config.from_mapping` prefixes the file and table, so a
+bad value in ``run.toml`` reads ``run.toml: centre.orientations: expected an integer >= 1, got 0``.
 Comparisons are written so that NaN fails them.
 """
 

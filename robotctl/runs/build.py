@@ -1,15 +1,13 @@
 """``build(config) -> Run``: the one composition root.
 
 Every way of running robotctl (``robotctl sim``, the daemon, the profiler, the Gymnasium adapter)
-turns a validated :class:`~robotctl.config.RunConfig` into the same objects here: the driver
+turns a validated :class:`~robotctl.runs.config.RunConfig` into the same objects here: the driver
 (``open_driver``), the camera and colour classifier the task needs, the task, the
-:class:`~robotctl.env.RobotEnv`, the learner and its background thread, the explorer, the
-:class:`~robotctl.loop.Controller`, and, given a run directory, the run store.
+:class:`~robotctl.loop.env.RobotEnv`, the learner and its background thread, the explorer, the
+:class:`~robotctl.loop.controller.Controller`, and, given a run directory, the run store.
 
-A :class:`Run` records as it goes: every experience into ``run.db`` (batched off the control
-thread), and after every episode the episode row, the checkpoint (atomically, with the number of
-episodes it has learned) and ``summary.json``. A run killed at any moment leaves a consistent
-directory; ``resume=True`` continues it from its checkpoint: the unfinished episode is dropped
+The :class:`~robotctl.runs.run.Run` records as it goes (see there). A run killed at any moment
+leaves a consistent directory; ``resume=True`` continues it from its checkpoint: the unfinished episode is dropped
 from the store and run again, so with the lockstep clock the finished run equals an
 uninterrupted one. An interrupted run keeps the checkpoint of its last finished episode.
 """
@@ -29,52 +27,34 @@ from importlib import metadata
 from pathlib import Path
 
 from drivers.base import Camera, open_driver
-from robotctl import seeding
-from robotctl.checkpoint import read_extra, write_json
-from robotctl.clock import RealClock
-from robotctl.config import RunConfig, from_mapping
-from robotctl.env import PromptResetter, Resetter, RobotEnv, SimResetter
+from robotctl.common import seeding
+from robotctl.common.atomic_files import read_extra, write_json
+from drivers.clock import RealClock
+from robotctl.runs.config import RunConfig, from_mapping
+from robotctl.loop.env import PromptResetter, Resetter, RobotEnv, SimResetter
 from robotctl.errors import CheckpointError, ConfigError, DriverError
-from robotctl.explore import ExploreConfig, make_explorer
+from robotctl.loop.explore import ExploreConfig, make_explorer
 from robotctl.learners import Learner, load_checkpoint, make_learner
-from robotctl.learning import LearnerThread
-from robotctl.loop import Controller, EpisodeResult, StepRecord
-from robotctl.reflexes import Reflexes
-from robotctl.reward.dynamic import DynamicUPA
-from robotctl.reward.params import RF_TASKS
-from robotctl.store import RunDirectory, RunStore
+from robotctl.loop.learner_thread import LearnerThread
+from robotctl.loop.controller import Controller, EpisodeResult, StepRecord
+from robotctl.loop.reflexes import Reflexes
+from robotctl.runs.dynamic_upa import DynamicUPA
+from robotctl.tasks import RF_TASKS
+from robotctl.runs.checkpoints import latest_checkpoint
+from robotctl.runs.run import SUMMARY, Run, versions
+from robotctl.runs.directory import RunDirectory
+from robotctl.runs.store import RunStore
 from robotctl.tasks import CentreTask, CorridorTask, ObstacleTask, Task, WallTask
 from robotctl.tasks.steering import SteeringTask
 from robotctl.vision import ColourClassifier
 
 log = logging.getLogger(__name__)
 
-CHECKPOINT = "checkpoint.npz"
-PREVIOUS_CHECKPOINT = "checkpoint.prev.npz"
-SUMMARY = "summary.json"
-TIMING = "timing.json"
-DYNAMIC_UPA = "dynamic_upa.json"
-
-
-def versions() -> dict[str, str]:
-    """Versions of Python and of the packages a run's numbers depend on."""
-    found = {"python": platform.python_version()}
-    for name in ("robotctl", "numpy", "opencv-python-headless", "pymunk", "dbus-next"):
-        with contextlib.suppress(metadata.PackageNotFoundError):
-            found[name] = metadata.version(name)
-    return found
-
-
 def stored_config(directory: Path) -> RunConfig:
     """The configuration a run directory was started with (for ``--resume``)."""
     with RunStore.open(Path(directory) / "run.db") as store:
         data = store.run_info()["config"]
     return from_mapping(RunConfig, data, str(Path(directory) / "run.db"))
-
-
-TASK_CLASSES: dict[str, type[Task]] = {
-    "centre": CentreTask, "corridor": CorridorTask, "obstacle": ObstacleTask, "wall": WallTask,
-}
 
 
 def make_task(config: RunConfig, image_size: tuple[int, int]) -> Task:
@@ -172,162 +152,6 @@ def _first_difference(a: object, b: object, where: str = "") -> str:
             if a.get(key) != b.get(key):
                 return _first_difference(a.get(key), b.get(key), f"{where}.{key}".lstrip("."))
     return f"{where} ({a!r} there, {b!r} now)"
-
-
-@dataclass
-class Run:
-    """A built run: its env, learner, controller and (with a directory) its records.
-
-    Use it as a context manager; :meth:`execute` runs the remaining episodes.
-    """
-
-    config: RunConfig
-    env: RobotEnv
-    learner: Learner
-    thread: LearnerThread
-    controller: Controller
-    directory: RunDirectory | None = None
-    store: RunStore | None = None
-    results: list[EpisodeResult] = field(default_factory=list)
-    evaluation: list[EpisodeResult] = field(default_factory=list)
-    evaluated: dict | None = None  # a finished evaluation a resume found in summary.json
-    dynamic: DynamicUPA | None = None  # Dynamic-UPA tuning the task's RF while it learns
-    previous: dict[str, float] = field(default_factory=dict)
-    _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
-    _wall0: float = field(default_factory=time.monotonic)
-
-    @property
-    def out(self) -> Path | None:
-        return self.directory.path if self.directory is not None else None
-
-    def execute(
-        self,
-        on_episode: Callable[[EpisodeResult], None] | None = None,
-        *,
-        on_evaluation: Callable[[EpisodeResult], None] | None = None,
-        keep_partial: bool = False,
-    ) -> dict:
-        """Run the episodes not yet done, then the greedy evaluation (``run.eval_episodes``);
-        returns the summary (also written to summary.json).
-
-        After every episode its row and experiences are committed to the store, then the
-        checkpoint and summary.json are written; the motors stop on every way out. The
-        evaluation learns nothing and is not stored: it is summary.json's ``evaluation``, run
-        again by a resume that finds it missing or unfinished (the same checkpoint and seed give
-        the same one).
-
-        Args:
-            on_episode: called with every finished episode.
-            on_evaluation: called with every finished evaluation episode.
-            keep_partial: a training episode cut short by a signal or a lost link is recorded as
-                finished (outcome "interrupted" or "disconnected") and checkpointed, so a resumed
-                run goes on with the next one (the daemon: nothing the robot learned is lost).
-                Without it the unfinished episode is run again on resume (lockstep runs then
-                equal uninterrupted ones).
-        """
-        cpu0, steps0 = time.process_time(), self.controller.steps
-        spec = self.config.run
-
-        def finished(e: EpisodeResult) -> None:
-            self.results.append(e)
-            if self.store is not None:
-                self.store.add_episode(e.to_json())
-                self.store.flush()
-            if self.out is not None:
-                every = self.config.daemon.checkpoint_every
-                if len(self.results) % every == 0 or len(self.results) == spec.episodes or (
-                        e.outcome in ("interrupted", "disconnected")):
-                    self._checkpoint()
-                write_json(self.out / SUMMARY, self.summary())
-            if on_episode is not None:
-                on_episode(e)
-
-        def evaluated(e: EpisodeResult) -> None:
-            self.evaluation.append(e)
-            if on_evaluation is not None:
-                on_evaluation(e)
-
-        try:
-            with self.thread:
-                try:
-                    self.controller.run(
-                        self.config.run.episodes, first=len(self.results), on_episode=finished
-                    )
-                    if self.evaluated is None:
-                        self.evaluation.clear()
-                        self.controller.run(spec.eval_episodes, on_episode=evaluated,
-                                            evaluation=True)
-                except (DriverError, KeyboardInterrupt) as e:
-                    cut = "disconnected" if isinstance(e, DriverError) else "interrupted"
-                    training = len(self.results) < spec.episodes
-                    partial = self.controller.in_progress(cut) if keep_partial and training \
-                        else None
-                    if partial is not None:
-                        self.thread.stop()  # the last update lands before the checkpoint
-                        finished(partial)
-                    raise
-        finally:
-            if self.store is not None:
-                self.store.flush()
-            if self.out is not None:
-                write_json(self.out / SUMMARY, self.summary())
-                steps, cpu = self.controller.steps - steps0, time.process_time() - cpu0
-                if self.dynamic is not None:
-                    write_json(self.out / DYNAMIC_UPA, self.dynamic.to_json())
-                write_json(self.out / TIMING, {
-                    "wall_s": time.monotonic() - self._wall0, "cpu_s": cpu, "steps": steps,
-                    "cpu_ms_per_step": 1000 * cpu / max(1, steps),
-                })
-        return self.summary()
-
-    def _checkpoint(self) -> None:
-        """Write the checkpoint, keeping the previous one beside it (resume falls back to it).
-
-        The previous file becomes ``checkpoint.prev.npz`` through a hard link, so that at every
-        instant ``checkpoint.npz`` exists and is complete.
-        """
-        path, previous = self.out / CHECKPOINT, self.out / PREVIOUS_CHECKPOINT
-        if path.exists():
-            link = previous.with_name(f".{previous.name}.{os.getpid()}.link")
-            link.unlink(missing_ok=True)
-            os.link(path, link)
-            os.replace(link, previous)
-        extra: dict = {"episodes": len(self.results)}
-        if self.dynamic is not None:
-            extra["dynamic_upa"] = self.dynamic.state()
-        self.thread.save(path, extra=extra)
-
-    def summary(self) -> dict:
-        """The run so far: ``summary.json``'s content."""
-        spec = self.config.run
-        offered = self.previous.get("offered", 0) + self.thread.offered
-        learned = self.previous.get("learned", 0) + self.thread.learned
-        return {
-            "task": spec.task,
-            "learner": spec.learner,
-            "seed": spec.seed,
-            "clock": spec.clock,
-            "wall_s": round(self.previous.get("wall_s", 0.0) + time.monotonic() - self._wall0, 3),
-            "complete": len(self.results) == spec.episodes,
-            "experiences_offered": offered,
-            "experiences_learned": learned,
-            "experiences_dropped": offered - learned,
-            "steps": sum(e.steps for e in self.results),
-            "config": self.config.to_json(),
-            "episodes": [e.to_json() for e in self.results],
-            "evaluation": self.evaluated or evaluation_summary(self.evaluation,
-                                                               spec.eval_episodes),
-        }
-
-    def close(self) -> None:
-        """Stop the robot, close the store, the driver and camera, and release the directory."""
-        self._stack.close()
-
-    def __enter__(self) -> Run:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def build(
@@ -429,49 +253,6 @@ def _reflexes(config: RunConfig, task: Task) -> Reflexes | None:
     if config.run.learner != "rbf" or not rbf.reflexes or not isinstance(task, SteeringTask):
         return None
     return Reflexes(no_signal=rbf.no_signal, bump=rbf.bump, action=task.reflex_action())
-
-
-def latest_checkpoint(directory: Path) -> tuple[Path | None, int]:
-    """The newest readable checkpoint in ``directory`` and the episodes it has learned.
-
-    A corrupt or truncated ``checkpoint.npz`` is reported (a warning) and the previous one used;
-    ``(None, 0)`` when there is none yet. CheckpointError when both are unreadable.
-    """
-    errors = []
-    for name in (CHECKPOINT, PREVIOUS_CHECKPOINT):
-        path = Path(directory) / name
-        if not path.exists():
-            continue
-        try:
-            episodes = int(read_extra(path).get("episodes", 0))
-            load_checkpoint(path)
-        except CheckpointError as e:
-            log.warning("%s; trying the previous checkpoint", e)
-            errors.append(str(e))
-            continue
-        return path, episodes
-    if errors:
-        raise CheckpointError(f"no usable checkpoint in {directory}: {'; '.join(errors)}")
-    return None, 0
-
-
-def evaluation_summary(results: list[EpisodeResult], planned: int) -> dict | None:
-    """summary.json's ``evaluation``: ``{"episodes", "final_distance", "mean_final_distance",
-    "returns", "mean_return", "outcomes"}`` once all ``planned`` evaluation episodes ran, else
-    None; the distance's mean ignores episodes without one (null if none has one: a task
-    without a distance, whose figure is the return, the sum of its rewards)."""
-    if planned == 0 or len(results) < planned:
-        return None
-    finals = [e.final_distance for e in results]
-    measured = [d for d in finals if math.isfinite(d)]
-    return {
-        "episodes": len(results),
-        "final_distance": [d if math.isfinite(d) else None for d in finals],
-        "mean_final_distance": sum(measured) / len(measured) if measured else None,
-        "returns": [e.return_ for e in results],
-        "mean_return": sum(e.return_ for e in results) / len(results),
-        "outcomes": [e.outcome for e in results],
-    }
 
 
 def _recorder(store: RunStore, env: RobotEnv) -> Callable[[StepRecord], None]:

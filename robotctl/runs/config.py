@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from robotctl.checks import finite, require
-from robotctl.env import LoopConfig
+from robotctl.common.checks import finite, require
+from robotctl.loop.env import LoopConfig
 from robotctl.errors import ConfigError
-from robotctl.explore import ExploreConfig
+from robotctl.loop.explore import ExploreConfig
 from robotctl.learners import LEARNERS
 from robotctl.learners.rbf import RBFConfig
 from robotctl.learners.table import RasterConfig

@@ -1,14 +1,14 @@
 """A running controller as its control socket sees it: status, pause, stop, resets, the view feed.
 
 :class:`LiveRun` is the control-socket side of a run, shared by the daemon (``robotctl run``,
-:class:`robotctl.service.Daemon` extends it) and ``robotctl sim --view``: one protocol, one
-server (:class:`robotctl.control.ControlServer`), whichever command drives the robot.
+:class:`robotctl.daemon.service.Daemon` extends it) and ``robotctl sim --view``: one protocol, one
+server (:class:`robotctl.daemon.control.ControlServer`), whichever command drives the robot.
 
 Two threads meet here:
 
 * the **control thread** calls :meth:`LiveRun.on_step` after every step (a step hook): it feeds
-  the watchdog, updates the status, hands the step to the :class:`~robotctl.feed.ViewFeed` (one
-  reference), and honours pause and stop;
+  the watchdog, updates the status, hands the step to the
+  :class:`~robotctl.daemon.view_feed.ViewFeed` (one reference), and honours pause and stop;
 * the **server thread** calls :meth:`LiveRun.handle` for every request. It reads the status under
   a lock the control thread holds only to update a dict, sets events, and encodes the view
   feed's latest step when a view asks (``snapshot``). It never makes the control thread wait.
@@ -24,15 +24,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from robotctl.control import EPISODES_PER_ANSWER
-from robotctl.env import LoopConfig, Resetter, describe
-from robotctl.feed import ViewFeed
-from robotctl.loop import StepRecord
-from robotctl.sdnotify import Notifier
+from robotctl.daemon.control import EPISODES_PER_ANSWER
+from robotctl.daemon.sdnotify import Notifier
+from robotctl.daemon.view_feed import ViewFeed
+from robotctl.loop.controller import StepRecord
+from robotctl.loop.env import LoopConfig, Resetter, describe
 from robotctl.tasks.base import Start
 
 if TYPE_CHECKING:
-    from robotctl.build import Run
+    from robotctl.runs.run import Run
 
 log = logging.getLogger(__name__)
 

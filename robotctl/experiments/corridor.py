@@ -1,7 +1,7 @@
 """Seeds 001/002's alpha study in the simulated corridor (``robotctl experiment corridor``).
 
 Per condition (alpha, environment, p_supervisor): ``trials`` runs of ``episodes`` episodes
-through :func:`robotctl.build.build`, the tabular learner with the supervisor, Q carried over
+through :func:`robotctl.runs.build.build`, the tabular learner with the supervisor, Q carried over
 between a trial's episodes; trial ``k`` has seed ``k``. The supervisor-only baseline is one
 episode per trial with ``p_supervisor = 1``. Times are the simulated time from the start to the
 terminal state, s. A condition's ``supervisor_match`` is the fraction, averaged over trials, of
@@ -21,13 +21,13 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from robotctl.build import build, build_env
-from robotctl.config import RunConfig
-from robotctl.deds import ACTIONS
-from robotctl.env import RobotEnv
-from robotctl.loop import StepRecord
-from robotctl.supervisor import SupervisorTable
-from robotctl.tasks.corridor import action_vector
+from robotctl.loop.controller import StepRecord
+from robotctl.loop.env import RobotEnv
+from robotctl.runs.build import build, build_env
+from robotctl.runs.config import RunConfig
+from robotctl.supervised.actions import ACTIONS, action_vector
+from robotctl.supervised.supervisor import SupervisorTable
+from sim_backend.corridor import CORRIDOR_ROUTE
 
 FREQUENT_VISITS = 10
 """Visits over a trial that make a state "frequently visited"."""
@@ -147,9 +147,9 @@ def study(
     }
 
 
-def make_supervisor(base: RunConfig, route: Sequence[str], path: Path) -> str:
-    """Record ``route`` in the obstacle-free simulated course into the table file ``path``;
-    returns the route's outcome."""
+def make_supervisor(base: RunConfig, path: Path, route: Sequence[str] = CORRIDOR_ROUTE) -> str:
+    """Record ``route`` (default: the simulated course's scripted route) in the obstacle-free
+    simulated course into the table file ``path``; returns the route's outcome."""
     config = dataclasses.replace(base, run=dataclasses.replace(
         base.run, task="corridor", driver="sim://corridor?seed=0"))
     with build_env(config) as env:

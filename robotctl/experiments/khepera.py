@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from robotctl.build import build, build_env
-from robotctl.config import RunConfig, RunSpec
-from robotctl.explore import ExploreConfig
 from robotctl.learners.rbf import RBFConfig
-from robotctl.loop import Controller, StepRecord
+from robotctl.loop.controller import Controller, StepRecord
+from robotctl.loop.explore import ExploreConfig
 from robotctl.reward.tuning import UPAConfig
+from robotctl.runs.build import build, build_env
+from robotctl.runs.config import RunConfig, RunSpec
 from robotctl.tasks.obstacle import INTEGRAL_RF, MAXIMUM_RF, ObstacleConfig
 from robotctl.tasks.wall import WallConfig
 

@@ -9,9 +9,9 @@
    action. The move's experience is learned as it was sensed (with its penalty); the next
    action is chosen from the reading after the undo.
 
-They act in training episodes only: :class:`~robotctl.loop.Controller` never consults them in
-greedy evaluation ("removed during testing"). What they make the robot do is learned like any
-other experience, so the network also has units for "nothing in sight".
+They act in training episodes only: :class:`~robotctl.loop.controller.Controller` never consults
+them in greedy evaluation ("removed during testing"). What they make the robot do is learned like
+any other experience, so the network also has units for "nothing in sight".
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ joint limits with the RF whose parameters the analytic method computed before le
 * **Test**: ``test_moves`` greedy moves (no noise, no learning) in trials from starts of their
   own random stream, against the **baseline** of uniform random actions from the same starts.
 
-Every draw comes from :mod:`robotctl.seeding` streams of the run's seed.
+Every draw comes from :mod:`robotctl.common.seeding` streams of the run's seed.
 """
 
 from __future__ import annotations
@@ -27,11 +27,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robotctl.common.seeding import generator
 from robotctl.learners.base import Experience
 from robotctl.learners.rbf import RBFConfig, RBFLearner
 from robotctl.reward.expression import EstimatorSpec, RewardConfig, compile_reward
 from robotctl.reward.tuning import analytic_threshold, uniform_line
-from robotctl.seeding import generator
 from sim_backend.arm import PlanarArm
 
 ARM_RF = RewardConfig(

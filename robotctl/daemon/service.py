@@ -5,7 +5,7 @@ Life of the daemon:
 
 1. The config is validated completely (``load_config``) before anything is opened; the run
    always uses the realtime clock.
-2. The control socket is served (``$RUNTIME_DIRECTORY``, see :mod:`robotctl.control`).
+2. The control socket is served (``$RUNTIME_DIRECTORY``, see :mod:`robotctl.daemon.control`).
 3. ``build()`` opens the driver and camera in the run directory (``$STATE_DIRECTORY``),
    resuming the run there from its newest valid checkpoint; then ``READY=1``.
 4. The agent loop runs. Its step hook, on the control thread itself, sends ``WATCHDOG=1`` (so a
@@ -17,7 +17,7 @@ Life of the daemon:
    stop, the store is flushed, a checkpoint written; exit 0.
 
 The control socket's side (status, pause, stop, resets, the view feed) is
-:class:`robotctl.live.LiveRun`, which ``robotctl sim --view`` shares.
+:class:`robotctl.daemon.live.LiveRun`, which ``robotctl sim --view`` shares.
 """
 
 from __future__ import annotations
@@ -26,13 +26,21 @@ import dataclasses
 import logging
 from pathlib import Path
 
-from robotctl.build import Run, build, latest_checkpoint
-from robotctl.config import RunConfig
-from robotctl.control import ControlServer
-from robotctl.env import SimResetter
+from robotctl.daemon.control import ControlServer
+from robotctl.daemon.live import (
+    LATENCY_WINDOW,
+    STATUS_PERIOD_S,
+    LiveRun,
+    SocketResetter,
+    StopRequested,
+)
+from robotctl.daemon.sdnotify import Notifier
 from robotctl.errors import DriverError
-from robotctl.live import LATENCY_WINDOW, STATUS_PERIOD_S, LiveRun, SocketResetter, StopRequested
-from robotctl.sdnotify import Notifier
+from robotctl.loop.env import SimResetter
+from robotctl.runs.build import build
+from robotctl.runs.checkpoints import latest_checkpoint
+from robotctl.runs.config import RunConfig
+from robotctl.runs.run import Run
 
 log = logging.getLogger(__name__)
 

@@ -11,12 +11,12 @@ Modes:
   what the seed describes. With one wire ``S = 0`` and every action is random.
 * ``"none"``: always greedy.
 * ``"supervised"`` (seeds 001/002, discrete tasks with the tabular learner): with probability
-  ``p_supervisor`` the supervisor table's action for the state (:mod:`robotctl.supervisor`),
-  otherwise epsilon-greedy as in "epsilon" mode, a random action being uniform over the actions
-  the state allows. Masking applies to every source: the greedy action is the best allowed one,
-  and a supervisor suggestion the state masks (a hand-edited table) is not executed: the step
-  falls through to epsilon-greedy, as if the supervisor had not acted. The learner learns from
-  every executed action whichever source chose it (off-policy).
+  ``p_supervisor`` the supervisor table's action for the state
+  (:mod:`robotctl.supervised.supervisor`), otherwise epsilon-greedy as in "epsilon" mode, a random
+  action being uniform over the actions the state allows. Masking applies to every source: the
+  greedy action is the best allowed one, and a supervisor suggestion the state masks (a hand-edited
+  table) is not executed: the step falls through to epsilon-greedy, as if the supervisor had not
+  acted. The learner learns from every executed action whichever source chose it (off-policy).
 
 In "epsilon" mode ``epsilon`` fades by default: with ``decay_episodes`` > 0 it falls linearly
 from ``epsilon`` in episode 0 to ``epsilon_min`` in episode ``decay_episodes`` and stays there
@@ -39,9 +39,11 @@ from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 
-from robotctl.checks import finite, require
+from robotctl.common.checks import finite, require
 from robotctl.errors import ConfigError
 from robotctl.learners.base import Policy
+from robotctl.supervised.actions import action_vector
+from robotctl.supervised.supervisor import SupervisorTable
 
 if TYPE_CHECKING:
     from robotctl.tasks.base import Task
@@ -49,7 +51,7 @@ if TYPE_CHECKING:
 EXPLORE_MODES = ("epsilon", "adaptive", "none", "supervised")
 SOURCES = ("greedy", "random", "supervisor", "person", "reflex")
 """What chose an action ("person": a person at ``robotctl teleop --learn``; "reflex": a
-learning reflex, :mod:`robotctl.reflexes`)."""
+learning reflex, :mod:`robotctl.loop.reflexes`)."""
 
 
 @dataclass(frozen=True)
@@ -202,8 +204,6 @@ class SupervisedExplorer(Explorer):
     def choose(
         self, policy: Policy, state: np.ndarray, rng: np.random.Generator, *, episode: int = 0
     ) -> Choice:
-        from robotctl.tasks.corridor import action_vector
-
         s = int(np.asarray(state, dtype=float).reshape(-1)[0])
         allowed = np.flatnonzero(self.allowed[s])
         epsilon = self.epsilon(episode)
@@ -243,8 +243,6 @@ def make_explorer(
             raise ConfigError("explore.mode: 'supervised' needs the tabular learner and a task "
                               f"with discrete-event states, got {learner!r} and "
                               f"{task.name if task is not None else None!r}")
-        from robotctl.supervisor import SupervisorTable
-
         table = (SupervisorTable.load(Path(config.supervisor), deds) if config.supervisor
                  else SupervisorTable(deds))
         return SupervisedExplorer(config, table.actions, deds.allowed_table)

@@ -1,4 +1,4 @@
-"""The agent loop: a :class:`~robotctl.env.RobotEnv`, a learner thread and an explorer.
+"""The agent loop: a :class:`~robotctl.loop.env.RobotEnv`, a learner thread and an explorer.
 
 Per step: read the executing policy (one reference), choose the action, step the env (act, stop,
 settle, sense), offer the experience to the learner thread, call the step hooks with a
@@ -8,9 +8,9 @@ profiler and the run store all listen through these hooks.
 :meth:`Controller.run` with ``evaluation=True`` runs greedy evaluation episodes: the current
 policy's greedy action, no exploration, nothing offered to the learner, starts from the
 evaluation stream; their step records say ``evaluation=True`` (the run store leaves them out).
-Given :class:`~robotctl.reflexes.Reflexes`, training steps (never evaluation ones) use them: no
+Given :class:`~robotctl.loop.reflexes.Reflexes`, training steps (never evaluation ones) use them: no
 signal -> the reflex action instead of the explorer's (source "reflex"); a move that ended in
-contact -> its forward step undone (:meth:`~robotctl.env.RobotEnv.undo`) once the experience
+contact -> its forward step undone (:meth:`~robotctl.loop.env.RobotEnv.undo`) once the experience
 is offered and the hooks have seen it, the next action chosen from the reading after the undo.
 
 Safety: every way out of :meth:`Controller.run` (normal end, exception, Ctrl-C, SIGTERM turned
@@ -28,13 +28,13 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from robotctl import seeding
-from robotctl.env import RobotEnv
+from robotctl.common import seeding
 from robotctl.errors import DriverError
-from robotctl.explore import Explorer, Review, Reviewed
 from robotctl.learners.base import Experience, Policy
-from robotctl.learning import LearnerThread
-from robotctl.reflexes import Reflexes
+from robotctl.loop.env import RobotEnv
+from robotctl.loop.explore import Explorer, Review, Reviewed
+from robotctl.loop.learner_thread import LearnerThread
+from robotctl.loop.reflexes import Reflexes
 
 log = logging.getLogger(__name__)
 
@@ -57,7 +57,7 @@ class StepRecord:
         explored: the action was a random one (False: the policy's greedy action).
         policy: the policy snapshot that chose the action (a reference; frozen).
         evaluation: a greedy evaluation step (nothing offered, ``learned`` is False).
-        source: what chose the action, one of :data:`robotctl.explore.SOURCES`.
+        source: what chose the action, one of :data:`robotctl.loop.explore.SOURCES`.
         vetoed: the action a person vetoed at this step (the robot stopped instead), or None.
         added_reward: reward a person added (included in ``experience.reward``).
     """

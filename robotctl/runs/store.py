@@ -1,8 +1,7 @@
-"""The run directory and its SQLite store: the run, its episodes, every experience.
+"""A run's SQLite store, ``run.db``: the run, its episodes, every experience.
 
-A run directory ``DIR`` holds ``run.db`` (this module), ``summary.json``, ``checkpoint.npz``,
-``timing.json`` and plots. :class:`RunDirectory` checks it before a run starts and keeps one
-writer at a time (an ``flock`` on ``DIR/.lock``); :class:`RunStore` reads and writes ``run.db``.
+:class:`RunStore` reads and writes ``run.db``; the directory around it is
+:class:`~robotctl.runs.directory.RunDirectory`'s.
 
 Schema of ``run.db`` (``PRAGMA application_id`` = 0x52424354 "RBCT", ``PRAGMA user_version`` =
 :data:`SCHEMA_VERSION`; both are checked on open)::
@@ -46,15 +45,12 @@ thread, exact, and NaN/inf survive. Episode metrics are JSON (Python's dialect, 
 from __future__ import annotations
 
 import contextlib
-import errno
-import fcntl
 import json
 import logging
 import numbers
 import os
 import queue
 import sqlite3
-import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -66,7 +62,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from robotctl.errors import ConfigError, StoreError
+from robotctl.errors import StoreError
 
 log = logging.getLogger(__name__)
 
@@ -77,12 +73,6 @@ _F64 = np.dtype("<f8")
 _BATCH_S = 0.5  # longest a queued row waits before its transaction starts, s
 _TIMEOUT_S = 60.0  # longest flush/truncate/close wait for the writer thread, s
 _BUSY_MS = 10_000  # how long a connection waits for another one's write lock, ms
-_RUN_FILES = (
-    "run.db", "run.db-wal", "run.db-shm", "run.db-journal",
-    "summary.json", "checkpoint.npz", "checkpoint.prev.npz", "timing.json",
-)  # fmt: skip
-_RUN_MARKERS = ("run.db", "summary.json", "checkpoint.npz")
-
 _SCHEMA = """
 CREATE TABLE runs (
     id INTEGER PRIMARY KEY CHECK (id = 1),
@@ -125,144 +115,8 @@ _INSERT_INTERVENTION = "INSERT INTO interventions VALUES (?, ?, ?, ?, ?)"
 _INSERT_EPISODE = "INSERT INTO episodes (idx, data) VALUES (?, ?)"
 
 
-class RunDirectory:
-    """A run directory DIR: run.db, summary.json, checkpoint.npz, plots; one writer at a time.
-
-    Every check happens in the constructor, before any work starts; each failure is a one-line
-    :class:`ConfigError` naming the path. The lock on ``DIR/.lock`` is held until :meth:`close`
-    (or the death of the process).
-
-    Args:
-        path: the directory; missing parents are created.
-        resume: continue the run in it (``run.db`` must exist).
-        force: delete the previous run's files (never unknown files or sub-folders).
-    """
-
-    def __init__(self, path: Path, *, resume: bool = False, force: bool = False) -> None:
-        self.path = Path(path)
-        self.resume = resume
-        self.db_path = self.path / "run.db"
-        self._lock_fd: int | None = None
-        if resume and force:
-            raise ConfigError(f"{self.path}: --resume and --force exclude each other; pick one")
-        if self.path.exists() and not self.path.is_dir():
-            raise ConfigError(f"{self.path} is a file, not a run directory; choose another --out")
-        if resume and not self.db_path.is_file():
-            raise ConfigError(
-                f"nothing to resume in {self.path} (no run.db); drop --resume to start a new run"
-            )
-        try:
-            self.path.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise ConfigError(
-                f"cannot create run directory {self.path}: {e.strerror}; choose another --out"
-            ) from e
-        self._check_writable()
-        self._lock()
-        try:
-            if not resume and any((self.path / name).exists() for name in _RUN_MARKERS):
-                if not force:
-                    raise ConfigError(
-                        f"{self.path} holds a run ({_describe_run(self.path)}); "
-                        "use --resume to continue it or --force to replace it"
-                    )
-                self._remove_run_files()
-        except BaseException:
-            self.close()
-            raise
-
-    def _check_writable(self) -> None:
-        hint = "choose another --out or fix its permissions"
-        if not os.access(self.path, os.W_OK | os.X_OK):
-            raise ConfigError(f"{self.path} is not writable; {hint}")
-        # os.access trusts permission bits (and root passes them all); only a write tells the truth.
-        try:
-            fd, probe = tempfile.mkstemp(prefix=".probe.", dir=self.path)
-            os.close(fd)
-            os.unlink(probe)
-        except OSError as e:
-            raise ConfigError(f"{self.path} is not writable ({e.strerror}); {hint}") from e
-
-    def _lock(self) -> None:
-        lock_path = self.path / ".lock"
-        try:
-            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)  # the umask decides
-        except OSError as e:
-            raise ConfigError(f"cannot open {lock_path}: {e.strerror}; fix its permissions") from e
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as e:
-            pid = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
-            os.close(fd)
-            if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN):
-                raise ConfigError(f"cannot lock {lock_path}: {e.strerror}") from e
-            if pid == str(os.getpid()):
-                raise ConfigError(f"{self.path} is already open in this process") from None
-            raise ConfigError(
-                f"{self.path} is in use by another robotctl process (pid {pid}); "
-                "wait for it to finish or choose another --out"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        self._lock_fd = fd
-
-    def _remove_run_files(self) -> None:
-        doomed = [self.path / name for name in _RUN_FILES] + sorted(self.path.glob("*.png"))
-        for p in doomed:
-            if p.is_symlink() or p.is_file():
-                try:
-                    p.unlink()
-                except FileNotFoundError:
-                    pass
-                except OSError as e:
-                    raise ConfigError(
-                        f"cannot remove {p} for --force: {e.strerror}; remove it by hand"
-                    ) from e
-                log.info("--force: removed %s", p)
-
-    @property
-    def closed(self) -> bool:
-        return self._lock_fd is None
-
-    def close(self) -> None:
-        """Release the lock; idempotent."""
-        fd, self._lock_fd = self._lock_fd, None
-        if fd is not None:
-            os.close(fd)  # closing the last descriptor releases the flock
-
-    def __enter__(self) -> RunDirectory:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __repr__(self) -> str:
-        state = "closed" if self.closed else "locked"
-        return f"RunDirectory({str(self.path)!r}, resume={self.resume}, {state})"
-
-
-def _describe_run(path: Path) -> str:
-    """'started <time>, <n> episodes' for the run in ``path``, as far as can be told."""
-    db = path / "run.db"
-    if db.exists():
-        try:
-            with contextlib.closing(_connect(db, readonly=True)) as conn:
-                (started,) = conn.execute("SELECT started FROM runs").fetchone()
-                (n,) = conn.execute("SELECT count(*) FROM episodes").fetchone()
-            return f"started {started}, {n} episode{'' if n == 1 else 's'}"
-        except (sqlite3.Error, TypeError) as e:
-            return f"run.db unreadable: {e}"
-    summary = path / "summary.json"
-    try:
-        n = len(json.loads(summary.read_text())["episodes"])
-        when = datetime.fromtimestamp(summary.stat().st_mtime, UTC)
-        return f"summary.json of {when.isoformat(timespec='seconds')}, {n} episodes"
-    except (OSError, ValueError, KeyError, TypeError):
-        return "no run.db; summary.json or checkpoint.npz"
-
-
-def _connect(path: Path, *, readonly: bool = False) -> sqlite3.Connection:
-    """A connection in autocommit mode (transactions are explicit) to an existing file."""
+def connect(path: Path, *, readonly: bool = False) -> sqlite3.Connection:
+    """A connection to an existing ``run.db`` in autocommit mode (transactions are explicit)."""
     uri = path.resolve().as_uri() + ("?mode=ro" if readonly else "?mode=rw")
     conn = sqlite3.connect(
         uri, uri=True, isolation_level=None, check_same_thread=False, timeout=_BUSY_MS / 1000
@@ -353,7 +207,7 @@ class RunStore:
         except OSError as e:
             raise StoreError(f"cannot create {path}: {e.strerror}") from e
         try:
-            with contextlib.closing(_connect(path)) as conn:
+            with contextlib.closing(connect(path)) as conn:
                 conn.execute("BEGIN IMMEDIATE")
                 for statement in _SCHEMA.split(";"):
                     if statement.strip():
@@ -373,7 +227,7 @@ class RunStore:
         if not path.is_file():
             raise StoreError(f"{path}: no such run store")
         try:
-            with contextlib.closing(_connect(path)) as conn:
+            with contextlib.closing(connect(path)) as conn:
                 (app,) = conn.execute("PRAGMA application_id").fetchone()
                 (version,) = conn.execute("PRAGMA user_version").fetchone()
         except sqlite3.Error as e:
@@ -395,7 +249,7 @@ class RunStore:
             raise StoreError(f"{path}: writer thread did not start within {_TIMEOUT_S} s")
         try:
             store._raise_if_failed()
-            store._reader = _connect(path)
+            store._reader = connect(path)
             store._reader.execute("PRAGMA query_only=ON")
         except BaseException:
             with contextlib.suppress(StoreError):
@@ -630,7 +484,7 @@ class RunStore:
 
     def _run(self) -> None:
         try:
-            conn = _connect(self.path)
+            conn = connect(self.path)
         except BaseException as e:  # reported by _start
             self._error = e
             self._ready.set()

@@ -2,16 +2,14 @@
 
 ``RealClock`` is the wall clock. A simulator driver brings its own clock
 (``driver.simulation.clock``) whose ``sleep`` advances the simulated world, so a simulated run
-goes as fast as the CPU allows.
+goes as fast as the CPU allows; :func:`drivers.base.clock_for` picks a driver's. This module
+imports nothing of the project.
 """
 
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Protocol
-
-if TYPE_CHECKING:
-    from drivers.base import Driver
+from typing import Protocol
 
 
 class Clock(Protocol):
@@ -33,9 +31,3 @@ class RealClock:
     def sleep(self, seconds: float) -> None:
         if seconds > 0:
             time.sleep(seconds)
-
-
-def clock_for(driver: Driver) -> Clock:
-    """The clock that drives ``driver``'s world: a simulator's own, else real time."""
-    sim = driver.simulation
-    return sim.clock if sim is not None else RealClock()

@@ -37,9 +37,9 @@ it, ``state`` made of it; ``action`` is what the controller then did (``random``
 exploratory action, else the greedy one) and ``value`` is Q over an ``n x n`` grid of the
 action square at that state, by the policy that chose (with its wires and greedy action).
 The control thread only hands a reference over per step; the view feed's thread encodes
-decisions while a client keeps asking (it stops :data:`robotctl.feed.WATCH_S` after the last
-ask), at most once per :data:`robotctl.feed.MIN_PERIOD_S`: a faster client gets the same
-``seq`` again, and the first ask after a pause in asking may get ``view`` null.
+decisions while a client keeps asking (it stops :data:`robotctl.daemon.view_feed.WATCH_S` after the
+last ask), at most once per :data:`robotctl.daemon.view_feed.MIN_PERIOD_S`: a faster client gets the
+same ``seq`` again, and the first ask after a pause in asking may get ``view`` null.
 ``episodes`` answers at most :data:`EPISODES_PER_ANSWER` rows from index ``since``.
 
 The socket is created with the configured mode (no access for others); the server refuses to

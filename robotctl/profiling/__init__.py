@@ -1,0 +1,2 @@
+"""The latency profiler behind ``robotctl profile``: stage timers and runs (``profiler``), the
+report and its table (``report``)."""
