@@ -29,9 +29,11 @@ from collections.abc import Callable
 import numpy as np
 
 from bench.machine import describe
-from robotctl.experiments.khepera import obstacle_avoidance
+from robotctl.commands import add_executor_arguments, open_executor_of
+from robotctl.experiments.khepera import OBSTACLE_VARIANTS, STEPS_PER_EPISODE, obstacle_run
 from robotctl.runs.build import build_env
 from robotctl.runs.config import RunConfig, RunSpec
+from robotctl.sweeps.runner import Job, run_jobs
 from robotctl.tasks.obstacle import MAXIMUM_RF, ObstacleConfig
 
 Rule = Callable[[np.ndarray], float]
@@ -63,15 +65,16 @@ def freest(s: np.ndarray) -> float:
 RULES: dict[str, Rule] = {"away-90": away(1.0), "away-67": away(0.75), "freest": freest}
 
 
-def collisions(rule: Rule, seed: int) -> int:
-    """Collisions of ``rule`` over the test's 1000 moves in the constrained arena."""
+def collisions(rule: str, seed: int) -> int:
+    """Collisions of the rule ``rule`` (of :data:`RULES`) over the test's 1000 moves in the
+    constrained arena."""
     config = RunConfig(run=RunSpec(task="obstacle", driver=f"sim://constrained?seed={seed}",
                                    seed=seed), obstacle=ObstacleConfig(reward=MAXIMUM_RF))
     with build_env(config) as env:
         for _ in range(EPISODES):
             s, _ = env.reset(options={"evaluation": True})
             for _ in range(MOVES):
-                s, *_ = env.step(np.array([rule(s)]))
+                s, *_ = env.step(np.array([RULES[rule](s)]))
         return env.driver.simulation.collisions
 
 
@@ -82,16 +85,24 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4],
                    help="seeds of the test episodes (and of the learner's runs); default 0-4")
     p.add_argument("--no-learner", action="store_true", help="skip the learner's runs")
+    add_executor_arguments(p)
     args = p.parse_args(argv)
     if min(args.seeds) < 0:
         p.error(f"--seeds: expected integers >= 0, got {min(args.seeds)}")
     print(describe())
-    rows = {name: [collisions(rule, s) for s in args.seeds] for name, rule in RULES.items()}
-    if not args.no_learner:
-        for seed in args.seeds:  # one run each, so a seed's row is that seed's experiment
-            result = obstacle_avoidance(runs=1, seed=seed, episodes=10)
-            for name in ("integral", "maximum"):
-                rows.setdefault(f"learner, {name}", []).extend(result[name]["test_collisions"])
+    jobs = [Job(f"{name}/seed{s}", collisions, {"rule": name, "seed": s})
+            for name in RULES for s in args.seeds]
+    learners = [] if args.no_learner else list(OBSTACLE_VARIANTS)
+    # one run each, so a seed's row is that seed's experiment
+    jobs += [Job(f"learner, {name}/seed{s}", obstacle_run,
+                 {"variant": name, "seed": s, "episodes": 10, "test_moves": 1000,
+                  "steps_per_episode": STEPS_PER_EPISODE, "reflexes": False, "out": None})
+             for name in learners for s in args.seeds]
+    with open_executor_of(args) as executor:
+        done = run_jobs(jobs, executor, label="khepera rules")
+    rows = {name: [done[f"{name}/seed{s}"] for s in args.seeds] for name in RULES}
+    rows.update({f"learner, {name}": [done[f"learner, {name}/seed{s}"]["test_collisions"]
+                                      for s in args.seeds] for name in learners})
     print(f"collisions over {EPISODES * MOVES} moves in sim://constrained, seeds "
           f"{' '.join(map(str, args.seeds))} (the bar: 0 for at least 4 of 5)")
     for name, counts in rows.items():

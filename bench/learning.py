@@ -13,8 +13,10 @@ without N(0, 0.1) Gaussian action noise. Per learner and seed it measures:
 * CPU ms per environment step (simulator, camera, classifier and learning, this process).
 
 Prints a table (the median over seeds, and each seed), writes ``OUT/learning.json`` and a PNG of
-the median learning curves, ``OUT/learning.png``. Needs the ``bench`` extra (torch 2.13.0 CPU,
-stable-baselines3) and the ``gym`` extra.
+the median learning curves, ``OUT/learning.png``. The runs go on the executors of ``robotctl
+tune`` (``--executor``, ``--workers``: one process per core by default; ``--workers 1`` for the
+CPU figures on a quiet machine) and resume from ``OUT/learning.state.json``. Needs the ``bench``
+extra (torch 2.13.0 CPU, stable-baselines3) and the ``gym`` extra.
 
     python -m bench.learning --quick                # wirefit and TD3 + noise, 1 seed: ~1 min
     python -m bench.learning --seeds 0 1 2 3 4      # the full comparison (about 15 min)
@@ -30,13 +32,15 @@ import os
 import platform
 import statistics
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from robotctl.commands import add_executor_arguments, open_executor_of
+from robotctl.plots import median_curves
 from robotctl.runs.build import build
 from robotctl.runs.config import RunConfig, load_config
+from robotctl.sweeps.runner import Job, run_jobs
 
 PEERS = ("td3", "td3-noise", "sac")
 THRESHOLD = 0.10
@@ -70,7 +74,7 @@ def run_robotctl(config: RunConfig, learner: str, seed: int, episodes: int,
             "cpu_ms_per_step": 1000 * cpu / steps}
 
 
-def run_sb3(config: RunConfig, peer: str, seed: int, episodes: int, eval_episodes: int) -> dict:
+def run_sb3(config: RunConfig, learner: str, seed: int, episodes: int, eval_episodes: int) -> dict:
     import gymnasium
     import torch
     from stable_baselines3 import SAC, TD3
@@ -99,9 +103,9 @@ def run_sb3(config: RunConfig, peer: str, seed: int, episodes: int, eval_episode
     env = Finals(robotctl.gym.RobotctlEnv(seed=seed, config=config))
     try:
         kwargs: dict = {"learning_starts": 100, "seed": seed, "device": "cpu", "verbose": 0}
-        if peer == "td3-noise":
+        if learner == "td3-noise":
             kwargs["action_noise"] = NormalActionNoise(np.zeros(2), 0.1 * np.ones(2))
-        model = (SAC if peer == "sac" else TD3)("MlpPolicy", env, **kwargs)
+        model = (SAC if learner == "sac" else TD3)("MlpPolicy", env, **kwargs)
         steps = episodes * config.centre.steps_per_episode
         cpu0 = time.process_time()
         model.learn(total_timesteps=steps, callback=StopTrainingOnMaxEpisodes(episodes))
@@ -122,7 +126,10 @@ def run_sb3(config: RunConfig, peer: str, seed: int, episodes: int, eval_episode
 
 
 def figures(result: dict) -> dict:
-    train, greedy = result["train"], [g for g in result["greedy"] if g is not None]
+    """online, greedy, first and CPU of a run (its distances None or NaN where unknown, as a
+    result read back from the sweep's JSON state has them)."""
+    train = [math.nan if d is None else d for d in result["train"]]
+    greedy = [g for g in result["greedy"] if g is not None and math.isfinite(g)]
     tail = [d for d in train[-5:] if math.isfinite(d)]
     return {
         "online": sum(tail) / len(tail) if tail else math.nan,
@@ -135,30 +142,6 @@ def figures(result: dict) -> dict:
 def _median(values: list) -> float:
     known = [v for v in values if v is not None and math.isfinite(v)]
     return statistics.median(known) if known else math.nan
-
-
-def plot(results: dict[str, dict[int, dict]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    for name, by_seed in results.items():
-        curves = [r["train"] for r in by_seed.values()]
-        n = min(len(c) for c in curves)
-        median = np.nanmedian(np.array([c[:n] for c in curves], float), axis=0)
-        ax.plot(np.arange(1, n + 1), median, marker="o", ms=3, label=name)
-    ax.axhline(THRESHOLD, color="grey", lw=0.8, ls="--")
-    ax.set_yscale("log")
-    ax.set_xlabel("episode")
-    ax.set_ylabel("final distance (normalised), median over seeds")
-    ax.set_title("centre task: robotctl beside Stable-Baselines3")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def main() -> None:
@@ -174,6 +157,9 @@ def main() -> None:
     p.add_argument("--quick", action="store_true",
                    help="seed 0, 10 episodes, 4 evaluation episodes, wirefit and td3-noise "
                    "unless --learners says otherwise")
+    add_executor_arguments(p)
+    p.add_argument("--force", action="store_true",
+                   help="start over (the sweep's state is OUT/learning.state.json)")
     args = p.parse_args()
     if args.quick:
         args.seeds, args.episodes, args.eval_episodes = [0], 10, 4
@@ -184,18 +170,23 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load {os.getloadavg()[0]:.2f}; {len(args.seeds)} seeds x {args.episodes} episodes, "
           f"{args.eval_episodes} greedy evaluation episodes", flush=True)
-    results: dict[str, dict[int, dict]] = {}
-    for name in args.learners:
-        runner: Callable[..., dict] = run_sb3 if name in PEERS else run_robotctl
-        results[name] = {}
-        for seed in args.seeds:
-            t0 = time.monotonic()
-            r = runner(config, name, seed, args.episodes, args.eval_episodes)
-            results[name][seed] = r
-            f = figures(r)
-            print(f"{name:>10} seed {seed}: online {f['online']:.4f}, greedy {f['greedy']:.4f}, "
-                  f"first below {THRESHOLD} at {f['first']}, {f['cpu_ms_per_step']:.2f} ms "
-                  f"CPU/step, {time.monotonic() - t0:.0f} s", flush=True)
+    jobs = [Job(f"{name}/seed{seed}", run_sb3 if name in PEERS else run_robotctl,
+                {"config": config, "learner": name, "seed": seed, "episodes": args.episodes,
+                 "eval_episodes": args.eval_episodes})
+            for name in args.learners for seed in args.seeds]
+
+    def describe(key: str, r: dict) -> str:
+        f = figures(r)
+        return (f"{key}: online {f['online']:.4f}, greedy {f['greedy']:.4f}, first below "
+                f"{THRESHOLD} at {f['first']}, {f['cpu_ms_per_step']:.2f} ms CPU/step")
+
+    with open_executor_of(args) as executor:
+        done = run_jobs(jobs, executor, state=args.out / "learning.state.json",
+                        arguments={"config": config.to_json(), "episodes": args.episodes,
+                                   "eval_episodes": args.eval_episodes},
+                        force=args.force, label="learning", describe=describe)
+    results = {name: {seed: done[f"{name}/seed{seed}"] for seed in args.seeds}
+               for name in args.learners}
     print(f"\nmedian over seeds {args.seeds}; online = last 5 training episodes; greedy = "
           f"{args.eval_episodes} evaluation episodes (final distance, lower is better)")
     print(f"{'learner':>10} {'online':>8} {'greedy':>8} {'first<0.1':>10} {'ms/step':>8}")
@@ -210,7 +201,10 @@ def main() -> None:
     (args.out / "learning.json").write_text(json.dumps(
         {"table": table, "runs": results, "seeds": args.seeds, "episodes": args.episodes},
         indent=1, default=lambda v: None))
-    plot(results, args.out / "learning.png")
+    median_curves({name: [[math.nan if d is None else d for d in r["train"]]
+                          for r in by_seed.values()]
+                   for name, by_seed in results.items()}, args.out / "learning.png",
+                  threshold=THRESHOLD, title="centre task: robotctl beside Stable-Baselines3")
     print(f"wrote {args.out}/learning.json, learning.png")
 
 

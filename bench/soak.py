@@ -24,6 +24,7 @@ from pathlib import Path
 
 from robotctl.daemon.control import request
 from robotctl.errors import ControlError
+from robotctl.plots import soak_curves
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -38,27 +39,6 @@ def rss_mb(pid: int) -> float:
 def store_mb(run_dir: Path) -> float:
     return sum((run_dir / n).stat().st_size for n in ("run.db", "run.db-wal")
                if (run_dir / n).exists()) / 1e6
-
-
-def plot(samples: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t = [s["t_min"] for s in samples]
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
-    for ax, key, label in zip(axes, ("rss_mb", "loop_p99_ms", "store_mb"),
-                              ("resident memory, MB", "loop p99, ms", "run.db + WAL, MB"),
-                              strict=True):
-        ax.plot(t, [s[key] for s in samples], ".-")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("minutes")
-    axes[0].set_title("robotctl run on the simulator, realtime")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def main() -> None:
@@ -115,7 +95,7 @@ def main() -> None:
               "exit_code": proc.returncode, "after_1_min": first, "end": last,
               "rss_growth": round(last["rss_mb"] / first["rss_mb"] - 1, 4), "samples": samples}
     (args.out / "soak.json").write_text(json.dumps(result, indent=1) + "\n")
-    plot(samples, args.out / "soak.png")
+    soak_curves(samples, args.out / "soak.png")
     print(f"\n{'':14}{'after 1 min':>14}{'end':>14}")
     for key, label in (("rss_mb", "RSS, MB"), ("loop_p99_ms", "loop p99, ms"),
                        ("store_mb", "store, MB"), ("steps", "steps")):

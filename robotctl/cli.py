@@ -16,7 +16,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from robotctl.errors import RobotctlError
+from robotctl.errors import MissingExtra, RobotctlError
 
 COMMANDS = (
     "sim", "run", "ctl", "view", "profile", "calibrate", "plot", "drive", "sensors", "record",
@@ -68,6 +68,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         return args._run(args)
+    except MissingExtra as e:  # not the input's fault: exit 2, as argparse's usage errors
+        print(f"robotctl {args.command}: {e}", file=sys.stderr)
+        return 2
     except RobotctlError as e:
         print(f"robotctl {args.command}: error: {e}", file=sys.stderr)
         return 1

@@ -12,6 +12,7 @@ may use it without depending on the controller.
     ├── StoreError                       run.db unreadable, of another schema, or failing to write
     ├── ControlError                     the daemon's control socket cannot be served or reached
     ├── DivergedError(ArithmeticError)   a learner's weights became NaN or infinite
+    ├── MissingExtra(ImportError)        an optional dependency is not installed (exit 2)
     └── DriverError                      anything on a robot link
         ├── DriverNotFound(LookupError)  bus, service, node or device missing
         ├── DriverTimeout(TimeoutError)  no (valid) reply in time
@@ -38,6 +39,10 @@ class ControlError(RobotctlError):
 
 class DivergedError(RobotctlError, ArithmeticError):
     """A learner's weights became NaN or infinite (too large a learning rate, usually)."""
+
+
+class MissingExtra(RobotctlError, ImportError):
+    """An optional dependency is not installed; the message says which extra to install."""
 
 
 class CheckpointError(RobotctlError):

@@ -270,3 +270,44 @@ def profile_histograms(result: ProfileResult, path: Path, *, title: str = "") ->
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def median_curves(curves: Mapping[str, list[list[float]]], path: Path, *, threshold: float,
+                  title: str = "") -> None:
+    """The median over runs of each learner's final distance per episode (log y), with a
+    dashed line at ``threshold``; ``curves``: learner -> one list per run (NaN: no distance)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for name, runs in curves.items():
+        n = min(len(c) for c in runs)
+        median = np.nanmedian(np.array([c[:n] for c in runs], float), axis=0)
+        ax.plot(np.arange(1, n + 1), median, marker="o", ms=3, label=name)
+    ax.axhline(threshold, color="grey", lw=0.8, ls="--")
+    ax.set_yscale("log")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("final distance (normalised), median over seeds")
+    ax.set_title(title)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def soak_curves(samples: list[dict], path: Path) -> None:
+    """A long run's resident memory, loop p99 and store size over time (``bench.soak``'s
+    samples: ``t_min``, ``rss_mb``, ``loop_p99_ms``, ``store_mb``)."""
+    plt = _pyplot()
+    t = [s["t_min"] for s in samples]
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    for ax, key, label in zip(axes, ("rss_mb", "loop_p99_ms", "store_mb"),
+                              ("resident memory, MB", "loop p99, ms", "run.db + WAL, MB"),
+                              strict=True):
+        ax.plot(t, [s[key] for s in samples], ".-")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("minutes")
+    axes[0].set_title("robotctl run on the simulator, realtime")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

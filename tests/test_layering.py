@@ -23,7 +23,7 @@ PACKAGES = ("robotctl", "drivers", "sim_backend")
 FLOORS: tuple[frozenset[str], ...] = tuple(frozenset(f) for f in (
     {"robotctl.errors"},
     {"robotctl.common"},
-    {"drivers"},
+    {"drivers", "robotctl.sweeps"},
     {"robotctl.reward", "robotctl.supervised", "robotctl.vision", "sim_backend"},
     {"robotctl.tasks", "robotctl.learners"},
     {"robotctl.loop"},
@@ -43,8 +43,8 @@ simulator through ``open_driver`` and ``Driver.simulation``, its experiments exc
 
 OPTIONAL = {
     "matplotlib": {"robotctl/plots.py"},
-    "distributed": {"robotctl/offline/executors.py"},
-    "dask": {"robotctl/offline/executors.py"},
+    "distributed": {"robotctl/sweeps/executors.py"},
+    "dask": {"robotctl/sweeps/executors.py"},
     "gymnasium": {"robotctl/gym.py"},
     "aiohttp": {"robotctl/view/server.py", "robotctl/commands/view.py"},
     "picamera2": {"robotctl/vision/cameras.py"},

@@ -18,7 +18,6 @@ from robotctl.learners.wirefit import WireFitConfig
 from robotctl.offline import paramtest
 from robotctl.offline.annealing import Schedule, accept, anneal, best, neighbour
 from robotctl.offline.data import Transitions
-from robotctl.offline.executors import LocalExecutor
 from robotctl.offline.space import (
     SPACES,
     default_params,
@@ -28,6 +27,7 @@ from robotctl.offline.space import (
     read_params,
 )
 from robotctl.offline.sweep import Sweep
+from robotctl.sweeps.executors import LocalExecutor
 
 
 def test_guess_error_is_the_mean_absolute_deviation_from_the_median():

@@ -18,10 +18,10 @@ from robotctl.common.atomic_files import write_json
 from robotctl.common.progress import Progress
 from robotctl.errors import ConfigError
 from robotctl.offline import data as offline_data
-from robotctl.offline.executors import LocalExecutor
 from robotctl.offline.paramtest import Repeat, curve_points, n_train_of, run_repeat, summarise
 from robotctl.offline.space import OFFLINE_LEARNERS, default_params, read_params
 from robotctl.plots import error_curves
+from robotctl.sweeps.executors import LocalExecutor
 
 HELP = (
     "the offline parameter test: split a run's experiences 90/10, train a learner on the 90 one "

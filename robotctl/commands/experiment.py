@@ -19,14 +19,20 @@ import textwrap
 import time
 from pathlib import Path
 
-from robotctl.commands import check_out
+from robotctl.commands import (
+    add_executor_arguments,
+    check_executor_arguments,
+    check_out,
+    open_executor_of,
+)
 from robotctl.common.atomic_files import write_json
 from robotctl.errors import ConfigError
-from robotctl.experiments.arm_bounds import arm_bounds
+from robotctl.experiments.arm_bounds import arm_bounds_runs
 from robotctl.experiments.corridor import make_supervisor, study
 from robotctl.experiments.khepera import obstacle_avoidance, wall_following
 from robotctl.plots import arm_curves, goal_curves, upa_trajectories
 from robotctl.runs.config import load_config
+from robotctl.sweeps.runner import state_path
 
 HELP = ("reproduce the seeds' experiments in the simulator: the supervised corridor study "
         "(corridor), seed 000's Khepera comparisons (wall-following, obstacle-avoidance) or its "
@@ -39,6 +45,15 @@ OBSTACLE_EXAMPLE = ("robotctl experiment obstacle-avoidance --runs 10 --seed 0 "
 ARM_EXAMPLE = "robotctl experiment arm-bounds --seed 0 --json arm.json"
 EXPERIMENTS = {"wall-following": wall_following, "obstacle-avoidance": obstacle_avoidance}
 """seed 000's Khepera experiments by subcommand name (``corridor`` is :func:`study`)."""
+
+
+def add_sweep_arguments(p: argparse.ArgumentParser) -> None:
+    """Where the experiment's runs run, and starting over (its state is the JSON's
+    ``.state.json``, resumed by the same command)."""
+    add_executor_arguments(p)
+    p.add_argument("--force", action="store_true",
+                   help="start over, discarding the saved runs of an interrupted sweep "
+                   "(the JSON's name with .state.json)")
 
 
 def _numbers(text: str, option: str, lo: float, hi: float) -> list[float]:
@@ -90,6 +105,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     c.add_argument("--json", type=Path, required=True, metavar="FILE", help="results file")
     c.add_argument("--plot", type=Path, default=None, metavar="PNG",
                    help="also draw each condition's share of goal episodes per episode")
+    add_sweep_arguments(c)
     c.set_defaults(_experiment=_corridor)
     for name, example, what in (
         ("wall-following", WALL_EXAMPLE,
@@ -120,6 +136,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                        help="folder to keep every run's run directory in (default: none kept)")
         k.add_argument("--reflexes", action="store_true",
                        help="train with the RBF learner's two learning reflexes (default off)")
+        add_sweep_arguments(k)
         if name == "wall-following":
             k.add_argument("--targets", default="0.4,0.2", metavar="P_PLUS,P_MINUS",
                            help="Dynamic-UPA's target proportions of rewards and penalties "
@@ -141,7 +158,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         epilog=f"example: {ARM_EXAMPLE}",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    m.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    m.add_argument("--seed", type=int, default=0,
+                   help="random seed (default 0); with --runs, of the first run")
+    m.add_argument("--runs", type=int, default=1,
+                   help="runs, with seeds --seed, --seed + 1, ... (default 1); the JSON and "
+                   "plot are the first's, with every run's test figures under \"runs\"")
     m.add_argument("--moves", type=int, default=2000,
                    help="training moves, in trials of 100 from random starts (default 2000)")
     m.add_argument("--test-moves", type=int, default=1000,
@@ -149,6 +170,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--json", type=Path, required=True, metavar="FILE", help="results file")
     m.add_argument("--plot", type=Path, default=None, metavar="PNG",
                    help="PNG of the training indicators (default: the JSON's name with .png)")
+    add_sweep_arguments(m)
     m.set_defaults(_experiment=_arm)
 
 
@@ -163,6 +185,9 @@ def _corridor(args: argparse.Namespace) -> int:
         raise ConfigError("--trials and --episodes: expected integers >= 1")
     inputs = [p for p in (args.supervisor, args.config) if p]
     check_out(args.json, inputs, "--json")
+    check_executor_arguments(args)
+    state = state_path(args.json)
+    check_out(state, [*inputs, args.json], "--json")
     if args.plot is not None:
         check_out(args.plot, [*inputs, args.json], "--plot")
     base = load_config(args.config)
@@ -174,9 +199,11 @@ def _corridor(args: argparse.Namespace) -> int:
             outcome = make_supervisor(base, supervisor)
             print(f"supervisor: systematic fill + the scripted route ({outcome or 'no goal'})",
                   file=sys.stderr)
-        results = study(base, alphas=alphas, trials=args.trials, episodes=args.episodes,
-                        obstacles=args.obstacles, p_supervisors=shares, supervisor=supervisor,
-                        progress=lambda line: print(line, file=sys.stderr, flush=True))
+        with open_executor_of(args) as executor:
+            results = study(base, alphas=alphas, trials=args.trials, episodes=args.episodes,
+                            obstacles=args.obstacles, p_supervisors=shares,
+                            supervisor=supervisor, executor=executor, state=state,
+                            force=args.force)
     results["wall_s"] = round(time.monotonic() - t0, 1)
     args.json.write_text(json.dumps(results, indent=1) + "\n")
     if args.plot is not None:
@@ -215,13 +242,16 @@ def _khepera(args: argparse.Namespace) -> int:
             raise ConfigError(f"--targets: expected two numbers P_PLUS,P_MINUS, got "
                               f"{args.targets!r}")
         extra["targets"] = tuple(targets)
+    check_executor_arguments(args)
+    state = state_path(args.json)
+    check_out(state, [args.json], "--json")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    result = EXPERIMENTS[args.study](runs=args.runs, seed=args.seed, episodes=args.episodes,
-                                     out=args.out, reflexes=args.reflexes,
-                                     progress=lambda line: print(line, file=sys.stderr,
-                                                                 flush=True), **extra)
+    with open_executor_of(args) as executor:
+        result = EXPERIMENTS[args.study](runs=args.runs, seed=args.seed, episodes=args.episodes,
+                                         out=args.out, reflexes=args.reflexes, executor=executor,
+                                         state=state, force=args.force, **extra)
     result["wall_s"] = round(time.monotonic() - t0, 1)
     write_json(args.json, result)
     firsts = {}
@@ -244,11 +274,17 @@ def _arm(args: argparse.Namespace) -> int:
     check_out(args.json, [], "--json")
     check_out(plot, [args.json], "--plot")
     for flag, value, low in (("--seed", args.seed, 0), ("--moves", args.moves, 1),
-                             ("--test-moves", args.test_moves, 1)):
+                             ("--test-moves", args.test_moves, 1), ("--runs", args.runs, 1)):
         if value < low:
             raise ConfigError(f"{flag}: expected an integer >= {low}, got {value}")
+    check_executor_arguments(args)
+    state = state_path(args.json)
+    check_out(state, [args.json], "--json")
     t0 = time.monotonic()
-    result = arm_bounds(seed=args.seed, moves=args.moves, test_moves=args.test_moves)
+    with open_executor_of(args) as executor:
+        result = arm_bounds_runs(runs=args.runs, seed=args.seed, moves=args.moves,
+                                 test_moves=args.test_moves, executor=executor, state=state,
+                                 force=args.force)
     result["wall_s"] = round(time.monotonic() - t0, 1)
     write_json(args.json, result)
     arm_curves(result, plot, title=f"arm bound avoidance, seed {args.seed} (theta+ = "
@@ -260,4 +296,7 @@ def _arm(args: argparse.Namespace) -> int:
           f"random {base['overbounds']} ({base['hot_region_fraction']:.1%}); training "
           f"{train['overbounds']} in {train['moves']}, {train['units']} units; "
           f"{result['wall_s']} s; wrote {args.json}, {plot}", file=sys.stderr)
+    if args.runs > 1:
+        print("arm-bounds greedy test overbounds per seed: " + ", ".join(
+            f"{r['seed']}: {r['test']['overbounds']}" for r in result["runs"]), file=sys.stderr)
     return 0

@@ -11,20 +11,24 @@ and its resumable state file are :mod:`robotctl.offline.annealing` and
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
-from robotctl.commands import check_out
+from robotctl.commands import (
+    add_executor_arguments,
+    check_executor_arguments,
+    check_out,
+    open_executor_of,
+)
 from robotctl.commands.evaluate import check_counts
 from robotctl.common.atomic_files import write_json
 from robotctl.common.progress import Progress
 from robotctl.errors import ConfigError
 from robotctl.offline import data as offline_data
 from robotctl.offline.annealing import Schedule
-from robotctl.offline.executors import EXECUTORS, MissingExtra, open_executor
 from robotctl.offline.space import OFFLINE_LEARNERS
-from robotctl.offline.sweep import Sweep, state_path
+from robotctl.offline.sweep import Sweep
+from robotctl.sweeps.runner import state_path
 
 HELP = (
     "tune a learner's parameters by simulated annealing on the offline parameter test, on "
@@ -49,13 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default 0.1)")
     p.add_argument("--t-end", type=float, default=0.002,
                    help="last temperature, relative likewise (default 0.002); geometric between")
-    p.add_argument("--executor", choices=EXECUTORS, default="local",
-                   help="local processes (default) or a Dask distributed cluster")
-    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a LocalCluster "
-                   "of --workers)")
-    p.add_argument("--workers", type=int, default=None, metavar="K",
-                   help="worker processes (local, or the LocalCluster's); default one per CPU")
+    add_executor_arguments(p, "repeats")
     p.add_argument("--json", type=Path, required=True, metavar="OUT",
                    help="result (JSON); the sweep's state goes beside it, OUT with .state.json")
     p.add_argument("--force", action="store_true",
@@ -66,8 +64,7 @@ def run(args: argparse.Namespace) -> int:
     check_counts(args)
     if args.iterations < 1:
         raise ConfigError(f"--iterations: expected an integer >= 1, got {args.iterations}")
-    if args.scheduler is not None and args.executor != "dask":
-        raise ConfigError("--scheduler: only with --executor dask")
+    check_executor_arguments(args)
     try:
         schedule = Schedule(args.iterations, args.t0, args.t_end)
     except ValueError as e:
@@ -91,12 +88,7 @@ def run(args: argparse.Namespace) -> int:
         progress.update(len(history), f"E {e['energy']:.4f} {mark} best {e['best_energy']:.4f}")
 
     start = time.monotonic()
-    try:
-        executor = open_executor(args.executor, scheduler=args.scheduler, workers=args.workers)
-    except MissingExtra as e:
-        print(f"robotctl tune: {e}", file=sys.stderr)
-        return 2
-    with executor:
+    with open_executor_of(args) as executor:
         sweep.run(executor, save=state, on_iteration=show)
     wall = time.monotonic() - start
     result = {**sweep.result(), "data": str(args.data), "executor": args.executor,

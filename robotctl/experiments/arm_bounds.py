@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +33,8 @@ from robotctl.learners.base import Experience
 from robotctl.learners.rbf import RBFConfig, RBFLearner
 from robotctl.reward.expression import EstimatorSpec, RewardConfig, compile_reward
 from robotctl.reward.tuning import analytic_threshold, uniform_line
+from robotctl.sweeps.executors import Executor, LocalExecutor
+from robotctl.sweeps.runner import Job, run_jobs
 from sim_backend.arm import PlanarArm
 
 ARM_RF = RewardConfig(
@@ -148,3 +151,28 @@ def arm_bounds(*, seed: int, moves: int = 2000, test_moves: int = 1000) -> dict:
         "curves": {"overbound": train.hits, "distance": [round(d, 5) for d in train.distance],
                    "reward": rewards, "units": units},
     }
+
+
+def arm_bounds_runs(*, runs: int, seed: int, moves: int = 2000, test_moves: int = 1000,
+                    executor: Executor | None = None, state: Path | None = None,
+                    force: bool = False) -> dict:
+    """:func:`arm_bounds` for seeds ``seed``, ..., ``seed + runs - 1``, each a job of a
+    :mod:`robotctl.sweeps.runner` sweep on ``executor`` (default: in this process), resumable
+    from ``state``: the first seed's result, with ``"runs"``, every seed's test figures."""
+    jobs = [Job(f"seed{seed + k}", arm_bounds, {"seed": seed + k, "moves": moves,
+                                                 "test_moves": test_moves})
+            for k in range(runs)]
+
+    def describe(key: str, r: dict) -> str:
+        return (f"{key}: greedy {r['test']['overbounds']} overbounds, random "
+                f"{r['baseline']['overbounds']}")
+
+    with executor or LocalExecutor(1) as ex:
+        done = run_jobs(jobs, ex, state=state, force=force, label="arm-bounds",
+                        arguments={"experiment": "arm-bounds", "moves": moves,
+                                   "test_moves": test_moves}, describe=describe)
+    results = [done[job.key] for job in jobs]
+    return {**results[0], "runs": [{"seed": r["seed"], "test": r["test"],
+                                    "baseline": r["baseline"],
+                                    "training_overbounds": r["training"]["overbounds"],
+                                    "units": r["training"]["units"]} for r in results]}

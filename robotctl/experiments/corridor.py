@@ -16,9 +16,10 @@ The supervisor table is the systematic fill plus one remote-controlled run: a fi
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import statistics
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from robotctl.loop.controller import StepRecord
@@ -27,6 +28,8 @@ from robotctl.runs.build import build, build_env
 from robotctl.runs.config import RunConfig
 from robotctl.supervised.actions import ACTIONS, action_vector
 from robotctl.supervised.supervisor import SupervisorTable
+from robotctl.sweeps.executors import Executor, LocalExecutor
+from robotctl.sweeps.runner import Job, run_jobs
 from sim_backend.corridor import CORRIDOR_ROUTE
 
 FREQUENT_VISITS = 10
@@ -121,24 +124,42 @@ def study(
     obstacles: bool,
     p_supervisors: Sequence[float],
     supervisor: Path,
-    progress: Callable[[str], None] = lambda line: None,
+    executor: Executor | None = None,
+    state: Path | None = None,
+    force: bool = False,
 ) -> dict:
-    """The baseline and every (p_supervisor, alpha) condition; the JSON of the command."""
+    """The baseline and every (p_supervisor, alpha) condition; the JSON of the command.
+
+    Every trial is one job of a :mod:`robotctl.sweeps.runner` sweep on ``executor`` (default:
+    one after the other in this process), resumable from ``state`` (``force``: start over).
+    """
     def config(alpha: float, p: float, n: int, seed: int) -> RunConfig:
         return corridor_config(base, alpha=alpha, obstacles=obstacles, p_supervisor=p,
                                supervisor=supervisor, episodes=n, seed=seed)
 
-    baseline_trials = [run_trial(config(base.tabular.alpha, 1.0, 1, k)) for k in range(trials)]
-    baseline = condition(baseline_trials, obstacles=obstacles)
-    progress(f"baseline: {baseline['goal_episodes']} of {trials} trials reach the goal")
-    rows = []
-    for p in p_supervisors:
-        for alpha in alphas:
-            row = condition([run_trial(config(alpha, p, episodes, k)) for k in range(trials)],
-                            alpha=alpha, obstacles=obstacles, p_supervisor=p)
-            progress(f"p_supervisor {p:g} alpha {alpha:g}: {row['goal_episodes']} of "
-                     f"{row['episodes']} episodes reach the goal")
-            rows.append(row)
+    conditions = [(p, alpha) for p in p_supervisors for alpha in alphas]
+    jobs = [Job(f"baseline/trial{k}", run_trial, {"config": config(base.tabular.alpha, 1.0, 1, k)})
+            for k in range(trials)]
+    jobs += [Job(f"p_supervisor {p:g}/alpha {alpha:g}/trial{k}", run_trial,
+                 {"config": config(alpha, p, episodes, k)})
+             for p, alpha in conditions for k in range(trials)]
+    arguments = {"experiment": "corridor", "config": base.to_json(), "alphas": list(alphas),
+                 "trials": trials, "episodes": episodes, "obstacles": obstacles,
+                 "p_supervisors": list(p_supervisors),
+                 "supervisor_sha256": hashlib.sha256(Path(supervisor).read_bytes()).hexdigest()}
+
+    def describe(key: str, trial: dict) -> str:
+        goals = sum(e["outcome"] == "goal" for e in trial["episodes"])
+        return f"{key}: {goals} of {len(trial['episodes'])} episodes reach the goal"
+
+    with executor or LocalExecutor(1) as ex:
+        done = run_jobs(jobs, ex, state=state, arguments=arguments, force=force,
+                        label="corridor", describe=describe)
+    baseline = condition([done[f"baseline/trial{k}"] for k in range(trials)],
+                         obstacles=obstacles)
+    rows = [condition([done[f"p_supervisor {p:g}/alpha {alpha:g}/trial{k}"]
+                       for k in range(trials)], alpha=alpha, obstacles=obstacles, p_supervisor=p)
+            for p, alpha in conditions]
     return {
         "baseline": {"trials": trials, "goal_trials": baseline["goal_episodes"],
                      "time_s": baseline["mean_s"], "fastest_s": baseline["fastest_s"],

@@ -14,6 +14,9 @@
 Every run's training indicators are the seed's: collisions per iteration, the average
 estimator, the sum of reinforcements. Exploration: epsilon falling linearly from 0.5 to 0 over
 the training episodes, random actions uniform.
+
+Each run (a variant and a seed) is one job of a :mod:`robotctl.sweeps.runner` sweep: on any
+executor, resumable from a state file, the same seeds give the same numbers.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +34,8 @@ from robotctl.loop.explore import ExploreConfig
 from robotctl.reward.tuning import UPAConfig
 from robotctl.runs.build import build, build_env
 from robotctl.runs.config import RunConfig, RunSpec
+from robotctl.sweeps.executors import Executor, LocalExecutor
+from robotctl.sweeps.runner import Job, run_jobs
 from robotctl.tasks.obstacle import INTEGRAL_RF, MAXIMUM_RF, ObstacleConfig
 from robotctl.tasks.wall import WallConfig
 
@@ -40,6 +46,10 @@ DS6_FACTOR = 1.5
 STEPS_PER_EPISODE = 200
 WALL_TEST_SCENARIO = "circle"
 """Where the wall-following test runs: the seed's round wall (fig. 5.14, left)."""
+OBSTACLE_VARIANTS = {"integral": (INTEGRAL_RF, 0.5, 0.1), "maximum": (MAXIMUM_RF, 0.6, 0.1)}
+"""The obstacle-avoidance variants: the RF and Dynamic-UPA's targets p+ and p-."""
+WALL_VARIANTS = {"plain": False, "dynamic_upa": True}
+"""The wall-following variants: whether Dynamic-UPA tunes the RF while it learns."""
 
 
 def acceptable(collisions: int, s6: Sequence[float], ds6: Sequence[float],
@@ -109,70 +119,106 @@ def _config(task: str, seed: int, episodes: int, test_moves: int, steps: int, re
                      **tables)
 
 
+def obstacle_run(variant: str, seed: int, episodes: int, test_moves: int,
+                 steps_per_episode: int, reflexes: bool, out: Path | None) -> dict:
+    """One obstacle-avoidance run of ``variant`` (of :data:`OBSTACLE_VARIANTS`): trained in
+    ``sim://obstacle``, tested in ``sim://constrained``, both with ``seed``."""
+    rf, p_plus, p_minus = OBSTACLE_VARIANTS[variant]
+    config = _config("obstacle", seed, episodes, test_moves, steps_per_episode, reflexes,
+                     obstacle=ObstacleConfig(steps_per_episode=steps_per_episode, reward=rf),
+                     upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=True))
+    config = dataclasses.replace(config, run=dataclasses.replace(
+        config.run, driver=f"sim://obstacle?seed={seed}"))
+    return _run(config, out, lambda r: None, test_driver=f"sim://constrained?seed={seed}")
+
+
+def wall_run(variant: str, seed: int, episodes: int, test_moves: int, steps_per_episode: int,
+             reflexes: bool, out: Path | None, targets: tuple[float, float]) -> dict:
+    """One wall-following run of ``variant`` (of :data:`WALL_VARIANTS`): trained on the
+    ``wall`` course, tested by :data:`WALL_TEST_SCENARIO`'s wall, both with ``seed``."""
+    p_plus, p_minus = targets
+    config = _config("wall", seed, episodes, test_moves, steps_per_episode, reflexes,
+                     wall=WallConfig(steps_per_episode=steps_per_episode),
+                     upa=UPAConfig(p_plus=p_plus, p_minus=p_minus,
+                                   dynamic=WALL_VARIANTS[variant]))
+    s6: list[float] = []
+    ds6: list[float] = []
+
+    def watch(record: StepRecord) -> None:
+        if record.evaluation:
+            s6.append(record.info["right"])
+            ds6.append(record.info["dright"])
+
+    row = _run(config, out, watch, test_driver=f"sim://{WALL_TEST_SCENARIO}?seed={seed}")
+    theta_plus = row["parameters"]["theta_plus"]
+    row.update(test_min_s6=float(np.min(s6)), test_mean_abs_ds6=float(np.mean(ds6)),
+               acceptable=acceptable(row["test_collisions"], s6, ds6, theta_plus))
+    return row
+
+
+def _sweep(name: str, fn: Callable[..., dict], variants: Sequence[str], runs: int, seed: int,
+           out: Path | None, executor: Executor | None, state: Path | None, force: bool,
+           describe: Callable[[str, Any], str], **kwargs: Any) -> dict[str, list[dict]]:
+    """Every (variant, seed) run of an experiment; its rows per variant, in seed order."""
+    jobs = [Job(f"{v}/seed{seed + k}", fn, dict(
+                variant=v, seed=seed + k, out=out / f"{v}-seed{seed + k}" if out else None,
+                **kwargs))
+            for v in variants for k in range(runs)]
+    with executor or LocalExecutor(1) as ex:
+        rows = run_jobs(jobs, ex, state=state, arguments={"experiment": name, **kwargs},
+                        force=force, label=name, describe=describe)
+    return {v: [rows[f"{v}/seed{seed + k}"] for k in range(runs)] for v in variants}
+
+
 def obstacle_avoidance(*, runs: int, seed: int, episodes: int, test_moves: int = 1000,
                        steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
-                       reflexes: bool = False,
-                       progress: Callable[[str], None] = lambda line: None) -> dict:
+                       reflexes: bool = False, executor: Executor | None = None,
+                       state: Path | None = None, force: bool = False) -> dict:
     """``{"integral": {...}, "maximum": {...}}``, each with ``test_collisions`` per run and
-    ``details``: every run's test and training indicators and Dynamic-UPA trajectory
-    (``reflexes``: train with the RBF learner's learning reflexes)."""
-    results = {}
-    variants = {"integral": (INTEGRAL_RF, 0.5, 0.1), "maximum": (MAXIMUM_RF, 0.6, 0.1)}
-    for name, (rf, p_plus, p_minus) in variants.items():
-        rows = []
-        for k in range(runs):
-            config = _config("obstacle", seed + k, episodes, test_moves, steps_per_episode,
-                             reflexes,
-                             obstacle=ObstacleConfig(steps_per_episode=steps_per_episode,
-                                                     reward=rf),
-                             upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=True))
-            config = dataclasses.replace(config, run=dataclasses.replace(
-                config.run, driver=f"sim://obstacle?seed={seed + k}"))
-            row = _run(config, out / f"{name}-seed{seed + k}" if out else None, lambda r: None,
-                       test_driver=f"sim://constrained?seed={seed + k}")
-            rows.append(row)
-            progress(f"obstacle {name} seed {seed + k}: {row['test_collisions']} collisions in "
-                     f"{row['test_moves']} greedy moves, {row['units']} units")
-        results[name] = {"p_plus": p_plus, "p_minus": p_minus, "runs": runs,
-                         "test_collisions": [r["test_collisions"] for r in rows],
-                         "details": rows}
-    return results
+    ``details``: every run's test and training indicators and Dynamic-UPA trajectory.
+
+    Args:
+        runs: runs per variant, with seeds ``seed``, ``seed + 1``, ...
+        episodes, test_moves, steps_per_episode: training episodes, greedy test moves, moves
+            per episode.
+        out: a folder to keep every run's run directory in (None: none kept).
+        reflexes: train with the RBF learner's learning reflexes.
+        executor: where the runs run (default: one after the other in this process).
+        state, force: the sweep's state file, and whether to start over
+            (:func:`~robotctl.sweeps.runner.run_jobs`).
+    """
+    def describe(key: str, row: dict) -> str:
+        return f"{key}: {row['test_collisions']} collisions, {row['units']} units"
+
+    rows = _sweep("obstacle-avoidance", obstacle_run, list(OBSTACLE_VARIANTS), runs, seed, out,
+                  executor, state, force, describe, episodes=episodes, test_moves=test_moves,
+                  steps_per_episode=steps_per_episode, reflexes=reflexes)
+    return {name: {"p_plus": p_plus, "p_minus": p_minus, "runs": runs,
+                   "test_collisions": [r["test_collisions"] for r in rows[name]],
+                   "details": rows[name]}
+            for name, (_, p_plus, p_minus) in OBSTACLE_VARIANTS.items()}
 
 
 def wall_following(*, runs: int, seed: int, episodes: int, test_moves: int = 400,
                    steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
                    reflexes: bool = False, targets: tuple[float, float] = (0.4, 0.2),
-                   progress: Callable[[str], None] = lambda line: None) -> dict:
+                   executor: Executor | None = None, state: Path | None = None,
+                   force: bool = False) -> dict:
     """``{"plain": {"runs", "acceptable"}, "dynamic_upa": {"runs", "acceptable"}}`` with every
-    run's test figures (``reflexes``: train with the RBF learner's learning reflexes;
-    ``targets``: Dynamic-UPA's p+ and p-)."""
-    p_plus, p_minus = targets
-    results = {"test_arena": WALL_TEST_SCENARIO}
-    for name, dynamic in (("plain", False), ("dynamic_upa", True)):
-        rows = []
-        for k in range(runs):
-            config = _config("wall", seed + k, episodes, test_moves, steps_per_episode, reflexes,
-                             wall=WallConfig(steps_per_episode=steps_per_episode),
-                             upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=dynamic))
-            s6: list[float] = []
-            ds6: list[float] = []
+    run's test figures; ``targets``: Dynamic-UPA's p+ and p-; the other arguments as
+    :func:`obstacle_avoidance`'s."""
+    def describe(key: str, row: dict) -> str:
+        return (f"{key}: acceptable {row['acceptable']} (collisions {row['test_collisions']}, "
+                f"min s6 {row['test_min_s6']:.3f}, mean |ds6| {row['test_mean_abs_ds6']:.3f})")
 
-            def watch(record: StepRecord, s6=s6, ds6=ds6) -> None:
-                if record.evaluation:
-                    s6.append(record.info["right"])
-                    ds6.append(record.info["dright"])
-
-            row = _run(config, out / f"{name}-seed{seed + k}" if out else None, watch,
-                       test_driver=f"sim://{WALL_TEST_SCENARIO}?seed={seed + k}")
-            theta_plus = row["parameters"]["theta_plus"]
-            row.update(test_min_s6=float(np.min(s6)), test_mean_abs_ds6=float(np.mean(ds6)),
-                       acceptable=acceptable(row["test_collisions"], s6, ds6, theta_plus))
-            rows.append(row)
-            progress(f"wall {name} seed {seed + k}: acceptable {row['acceptable']} (collisions "
-                     f"{row['test_collisions']}, min s6 {row['test_min_s6']:.3f}, mean |ds6| "
-                     f"{row['test_mean_abs_ds6']:.3f}, theta+ {theta_plus:.3f})")
-        results[name] = {"runs": runs, "acceptable": sum(r["acceptable"] for r in rows),
-                         "details": rows}
+    rows = _sweep("wall-following", wall_run, list(WALL_VARIANTS), runs, seed, out, executor,
+                  state, force, describe, episodes=episodes, test_moves=test_moves,
+                  steps_per_episode=steps_per_episode, reflexes=reflexes,
+                  targets=tuple(targets))
+    results: dict[str, Any] = {"test_arena": WALL_TEST_SCENARIO}
+    for name, dynamic in WALL_VARIANTS.items():
+        results[name] = {"runs": runs, "acceptable": sum(r["acceptable"] for r in rows[name]),
+                         "details": rows[name]}
         if dynamic:
-            results[name].update(p_plus=p_plus, p_minus=p_minus)
+            results[name].update(p_plus=targets[0], p_minus=targets[1])
     return results

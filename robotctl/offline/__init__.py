@@ -11,8 +11,6 @@ Seed 003 tunes its learners without moving the robot: transitions recorded under
 - :mod:`~robotctl.offline.annealing`: simulated annealing, resumable from its history;
   :mod:`~robotctl.offline.sweep`: a ``robotctl tune`` sweep, its energies on an executor and its
   state file.
-- :mod:`~robotctl.offline.executors`: where the repeats run: local processes or Dask.
 
-This package module imports nothing heavy (no numpy): the local executor's spawned workers import
-:mod:`robotctl.offline.threads` first and limit BLAS threads before numpy loads.
+The repeats run on :mod:`robotctl.sweeps.executors` (local processes or Dask).
 """

@@ -11,7 +11,6 @@ on Dask.
 from __future__ import annotations
 
 import hashlib
-import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,8 +23,9 @@ from robotctl.errors import ConfigError
 from robotctl.offline import paramtest
 from robotctl.offline.annealing import Schedule, anneal, best
 from robotctl.offline.data import Transitions
-from robotctl.offline.executors import Executor
 from robotctl.offline.space import default_params, space
+from robotctl.sweeps.executors import Executor
+from robotctl.sweeps.runner import read_state
 
 
 def fingerprint(data: Transitions) -> str:
@@ -34,11 +34,6 @@ def fingerprint(data: Transitions) -> str:
     for a in (data.state, data.action, data.reward, data.next_state, data.done):
         h.update(np.ascontiguousarray(a).tobytes())
     return h.hexdigest()
-
-
-def state_path(out: Path) -> Path:
-    """Where the sweep writing ``out`` keeps its state."""
-    return Path(out).with_suffix(".state.json")
 
 
 @dataclass
@@ -66,20 +61,12 @@ class Sweep:
         Raises:
             ConfigError: the file is unreadable or was written with other arguments.
         """
-        path = Path(path)
-        if force or not path.exists():
+        saved = read_state(path, self.arguments(), force=force)
+        if saved is None:
             return
-        try:
-            saved = json.loads(path.read_text())
-            arguments, history = saved["arguments"], saved["history"]
-        except (OSError, ValueError, KeyError, TypeError) as e:
-            raise ConfigError(f"{path}: unreadable sweep state ({e}); --force starts over") from e
-        now = self.arguments()
-        for key in now:
-            if arguments.get(key) != now[key]:
-                raise ConfigError(f"{path}: a sweep with other arguments ({key} "
-                                  f"{arguments.get(key)!r} there, {now[key]!r} now); --force "
-                                  "starts over")
+        history = saved.get("history")
+        if not isinstance(history, list):
+            raise ConfigError(f"{path}: unreadable sweep state (no history); --force starts over")
         self.history = list(history)
         self.resumed_from = len(self.history)
 

@@ -3,7 +3,7 @@
 Several workers share the machine's cores: BLAS threads inside each would oversubscribe them, and
 a fixed thread count keeps the floating-point work the same in every process. The variables are
 read by the BLAS libraries when numpy loads, so this module must not import numpy (nor may
-:mod:`robotctl` or :mod:`robotctl.offline`, which it is imported through). Dask's nanny sets the
+:mod:`robotctl` or :mod:`robotctl.sweeps`, which it is imported through). Dask's nanny sets the
 same variables for its workers (``distributed.nanny.pre-spawn-environ``).
 """
 

@@ -1,13 +1,14 @@
-"""Where the parameter test's repeats run: local processes or a Dask distributed cluster.
+"""Where many independent runs run: local processes or a Dask distributed cluster.
 
-An executor is anything with ``map(fn, items) -> list`` (results in the order of ``items``) and
-``close()``; ``fn`` is a module-level function, ``items`` picklable. Every repeat draws its
-randomness from ``(seed, repeat)`` alone and every worker runs one BLAS thread, so results do not
-depend on the executor, the number of workers or which worker ran what.
+An executor has ``completed(fn, items)``, which yields ``(index, fn(items[index]))`` as each
+result arrives, ``map(fn, items) -> list`` (results in the order of ``items``) and ``close()``;
+``fn`` is a module-level function, ``items`` picklable. Every run draws its randomness from its
+own seed alone and every worker runs one BLAS thread, so results do not depend on the executor,
+the number of workers or which worker ran what.
 
 - :class:`LocalExecutor`: a :class:`~concurrent.futures.ProcessPoolExecutor` of spawned workers
   (``workers=1`` runs in this process, no pool). Spawned, not forked: each worker imports numpy
-  itself after :func:`robotctl.offline.threads.single_thread` has limited its threads.
+  itself after :func:`robotctl.sweeps.threads.single_thread` has limited its threads.
 - :class:`DaskExecutor`: ``distributed.Client(scheduler)`` for an existing cluster (its workers
   must have robotctl and the same numpy installed), or a ``LocalCluster`` of ``workers``
   single-threaded worker processes. Needs the ``cluster`` extra; Dask is imported only here.
@@ -20,35 +21,56 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Protocol
 
-from robotctl.errors import ConfigError, RobotctlError
-from robotctl.offline.threads import single_thread
+from robotctl.errors import ConfigError, MissingExtra, RobotctlError
+from robotctl.sweeps.threads import single_thread
 
 log = logging.getLogger(__name__)
 
 EXECUTORS = ("local", "dask")
 
 
-class MissingExtra(RobotctlError, ImportError):
-    """An optional dependency is not installed; the message says which extra to install."""
-
-
 Done = Callable[[int], None] | None
 
 
 class Executor(Protocol):
+    def completed(self, fn: Callable[[Any], Any],
+                  items: Iterable[Any]) -> Iterator[tuple[int, Any]]:
+        """``(k, fn(items[k]))`` for every item, in the order the results arrive, computed
+        wherever the executor runs things; work not yet done is cancelled if the caller stops
+        early."""
+        ...
+
     def map(self, fn: Callable[[Any], Any], items: Iterable[Any], done: Done = None) -> list[Any]:
-        """``[fn(x) for x in items]``, computed wherever the executor runs things; ``done(k)``
-        is called in this process as the ``k``-th result (in any order) arrives."""
+        """``[fn(x) for x in items]``; ``done(k)`` is called in this process as the ``k``-th
+        result (in any order) arrives."""
         ...
 
     def close(self) -> None: ...
 
 
-class _Closing:
+class _Executor:
+    """What both executors share: ``map`` over ``completed``, and the context manager."""
+
+    def completed(self, fn: Callable[[Any], Any],
+                  items: Iterable[Any]) -> Iterator[tuple[int, Any]]:
+        raise NotImplementedError
+
+    def map(self, fn: Callable[[Any], Any], items: Iterable[Any], done: Done = None) -> list[Any]:
+        items = list(items)
+        results: list[Any] = [None] * len(items)
+        for k, (index, result) in enumerate(self.completed(fn, items), start=1):
+            results[index] = result
+            if done is not None:
+                done(k)
+        return results
+
+    def close(self) -> None:
+        raise NotImplementedError
+
     def __enter__(self):
         return self
 
@@ -56,7 +78,7 @@ class _Closing:
         self.close()
 
 
-class LocalExecutor(_Closing):
+class LocalExecutor(_Executor):
     """``workers`` spawned processes on this machine (default: one per CPU)."""
 
     def __init__(self, workers: int | None = None) -> None:
@@ -67,20 +89,16 @@ class LocalExecutor(_Closing):
                 self.workers, mp_context=multiprocessing.get_context("spawn"),
                 initializer=single_thread)
 
-    def map(self, fn: Callable[[Any], Any], items: Iterable[Any], done: Done = None) -> list[Any]:
+    def completed(self, fn: Callable[[Any], Any],
+                  items: Iterable[Any]) -> Iterator[tuple[int, Any]]:
         if self._pool is None:
-            results = []
-            for x in items:
-                results.append(fn(x))
-                if done is not None:
-                    done(len(results))
-            return results
-        futures = [self._pool.submit(fn, x) for x in items]
+            for index, x in enumerate(items):
+                yield index, fn(x)
+            return
+        futures = {self._pool.submit(fn, x): index for index, x in enumerate(items)}
         try:
-            for k, _ in enumerate(as_completed(futures), start=1):
-                if done is not None:
-                    done(k)
-            return [f.result() for f in futures]
+            for future in as_completed(futures):
+                yield futures[future], future.result()
         finally:
             for f in futures:
                 f.cancel()
@@ -108,7 +126,7 @@ class LocalExecutor(_Closing):
         return f"LocalExecutor(workers={self.workers}{', closed' if self._pool is None else ''})"
 
 
-class DaskExecutor(_Closing):
+class DaskExecutor(_Executor):
     """Tasks on a Dask cluster: ``scheduler`` (an address such as ``tcp://host:8786``) or, when
     it is None, a ``LocalCluster`` of ``workers`` single-threaded processes."""
 
@@ -139,18 +157,17 @@ class DaskExecutor(_Closing):
                 raise RobotctlError(f"--scheduler {scheduler}: cannot connect: {e}") from e
             raise
 
-    def map(self, fn: Callable[[Any], Any], items: Iterable[Any], done: Done = None) -> list[Any]:
+    def completed(self, fn: Callable[[Any], Any],
+                  items: Iterable[Any]) -> Iterator[tuple[int, Any]]:
         from distributed import as_completed as dask_completed
 
         futures = self._client.map(fn, list(items), pure=False)
+        index = {f.key: k for k, f in enumerate(futures)}
         try:
-            for k, _ in enumerate(dask_completed(futures), start=1):
-                if done is not None:
-                    done(k)
-            return self._client.gather(futures)
-        except BaseException:
+            for future, result in dask_completed(futures, with_results=True):
+                yield index[future.key], result
+        finally:
             self._client.cancel(futures)
-            raise
 
     def close(self) -> None:
         for part in (self._client, self._cluster):
@@ -168,7 +185,10 @@ class DaskExecutor(_Closing):
 
 def open_executor(kind: str, *, scheduler: str | None = None,
                   workers: int | None = None) -> LocalExecutor | DaskExecutor:
-    """The executor ``kind`` (one of :data:`EXECUTORS`) names."""
+    """The executor ``kind`` (one of :data:`EXECUTORS`) names, with ``workers`` processes
+    (None: one per CPU) or on the Dask ``scheduler``."""
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers: expected an integer >= 1, got {workers}")
     if kind == "local":
         if scheduler is not None:
             raise ConfigError("--scheduler: only with --executor dask")
