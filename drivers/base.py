@@ -344,6 +344,8 @@ class DriverURL:
 SCHEMES: dict[str, str] = {
     "sim": "sim_backend.driver:open_url",
     "thymio+dbus": "drivers.thymio_dbus:open_url",
+    "thymio+serial": "drivers.thymio_direct:open_serial",
+    "thymio+tcp": "drivers.thymio_direct:open_tcp",
     "khepera+serial": "drivers.khepera_serial:open_url",
 }
 
@@ -353,6 +355,11 @@ def open_driver(url: str, **options: Any) -> Driver:
 
     Schemes: ``sim://<task>?seed=N``, ``thymio+dbus://session/<node>`` or
     ``thymio+dbus://system/<node>`` (``?address=`` for an explicit bus),
+    ``thymio+serial:///dev/ttyACM0`` (a Thymio's USB port, better its
+    ``/dev/serial/by-id/usb-...`` name; ``?node=<id>`` when a Wireless dongle answers for several
+    robots), ``thymio+tcp://host:port`` (asebaplayground's robot or a serial-to-TCP bridge; port
+    33333 by default), both with ``max_speed``, ``watchdog_ms`` and ``timeout_s`` as
+    ``thymio+dbus`` (see :mod:`drivers.thymio_direct`),
     ``khepera+serial:///dev/ttyUSB0?baud=38400``. ``options`` go to the backend.
     Raises ConfigError for a malformed URL and DriverError when the link cannot be opened.
     """
