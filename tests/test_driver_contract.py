@@ -1,24 +1,35 @@
 """One Driver contract, run against every link (see drivers/base.py and docs/design.md).
 
-Three links, each watched from the robot's side rather than through the driver under test:
+Five links, each watched from the robot's side rather than through the driver under test:
 
 * ``sim``: the simulator (``sim://centre?seed=0``) and its ``commands`` log;
-* ``thymio``: the Thymio through a real asebamedulla and headless playground
+* ``thymio+dbus``: the Thymio through a real asebamedulla and headless playground
   (tests/aseba_stack.py): motor targets read by an independent D-Bus client, wheel events
   counted by dbus-monitor;
-* ``khepera``: the Khepera II emulator on a real pty (tests/khepera_emulator.py) and the
+* ``thymio+serial``: the playground's robot through a real pseudo-terminal bridged to its TCP
+  port, ``thymio+tcp``: the same robot through a TCP tap (tests/aseba_tap.py); the tap reads
+  the motor targets with its own requests and counts the wheel events;
+* ``khepera+serial``: the Khepera II emulator on a real pty (tests/khepera_emulator.py) and the
   command lines it received.
+
+The Thymio links also promise the on-robot dead-man: a ``robotctl drive`` SIGKILLed mid-drive
+leaves a robot that stops by itself within a second.
 
 Every case starts the components it needs; a missing aseba component skips the Thymio cases
 (fails them under ROBOTCTL_REQUIRE_COMPONENTS=1). Commands spin the robot on the spot, so the
-Thymio shared by this module stays in the middle of its arena.
+Thymios shared by this module stay in the middle of their arenas.
 """
 
 from __future__ import annotations
 
 import math
+import signal
+import subprocess
+import sys
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -29,8 +40,10 @@ from tests.aseba_stack import (
     require_components,
     shared_stack,  # noqa: F401 (a fixture)
 )
+from tests.aseba_tap import Playground, Tap
 from tests.khepera_emulator import KheperaEmulator
 
+REPO = Path(__file__).resolve().parents[1]
 BAD_COMMANDS = [(1.5, 0.0), (math.nan, 0.0), (-1.01, 0.0), (0.0, 1.5)]
 
 
@@ -65,6 +78,12 @@ class Link(ABC):
         for driver in self.opened:
             driver.close()
 
+    def drive_url(self) -> str:
+        """A URL for a ``robotctl drive`` child process (links with a dead-man only)."""
+        raise NotImplementedError
+
+    env: dict[str, str] = {}
+
 
 class SimLink(Link):
     name = "sim"
@@ -82,7 +101,7 @@ class SimLink(Link):
 
 
 class ThymioLink(Link):
-    name = "thymio"
+    name = "thymio+dbus"
     fields = {"proximity": 7, "ground": 2, "acceleration": 3, "ambient": 0, "odometry": None}
 
     def __init__(self, stack: AsebaStack) -> None:
@@ -93,6 +112,10 @@ class ThymioLink(Link):
 
     def _open(self) -> Driver:
         return open_driver(self.stack.url(max_speed=500))
+
+    def drive_url(self) -> str:
+        self.env = self.stack.env
+        return self.stack.url(watchdog_ms=500)
 
     def motors(self) -> tuple[float, float]:
         get = self.stack.peer.get
@@ -114,6 +137,57 @@ class ThymioLink(Link):
             super().close()
         finally:
             self.monitor.close()
+
+
+class DirectLink(Link):
+    """``thymio+serial`` (mode ``pty``) or ``thymio+tcp`` (mode ``tcp``) through a tap."""
+
+    fields = ThymioLink.fields
+
+    def __init__(self, playground: Playground, mode: str) -> None:
+        super().__init__()
+        self.name = "thymio+serial" if mode == "pty" else "thymio+tcp"
+        self.tap = Tap(playground, mode=mode)
+
+    def _open(self) -> Driver:
+        return open_driver(self.tap.url(max_speed=500))
+
+    def drive_url(self) -> str:
+        return self.tap.url(watchdog_ms=500)
+
+    def motors(self) -> tuple[float, float]:
+        return self.tap.motors(500)
+
+    def sent(self) -> int:
+        return len(self.tap.events())
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self.tap.close()
+
+
+@pytest.fixture(scope="module")
+def playground(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Playground]:
+    """One headless playground (no medulla) for the direct links of this module."""
+    made = Playground(tmp_path_factory.mktemp("playground"))
+    try:
+        yield made
+    finally:
+        made.close()
+
+
+def make_link(request: pytest.FixtureRequest, name: str) -> Link:
+    if name == "sim":
+        return SimLink()
+    if name == "thymio+dbus":
+        require_components()
+        return ThymioLink(request.getfixturevalue("shared_stack"))
+    if name in ("thymio+serial", "thymio+tcp"):
+        return DirectLink(request.getfixturevalue("playground"),
+                          "pty" if name == "thymio+serial" else "tcp")
+    return KheperaLink()
 
 
 class KheperaLink(Link):
@@ -141,15 +215,13 @@ class KheperaLink(Link):
             self.emu.close()
 
 
-@pytest.fixture(params=["sim", "thymio", "khepera"])
+LINKS = ["sim", "thymio+dbus", "thymio+serial", "thymio+tcp", "khepera+serial"]
+DEAD_MAN_LINKS = ["thymio+dbus", "thymio+serial", "thymio+tcp"]
+
+
+@pytest.fixture(params=LINKS)
 def link(request: pytest.FixtureRequest) -> Iterator[Link]:
-    if request.param == "sim":
-        made: Link = SimLink()
-    elif request.param == "thymio":
-        require_components()
-        made = ThymioLink(request.getfixturevalue("shared_stack"))
-    else:
-        made = KheperaLink()
+    made = make_link(request, request.param)
     try:
         yield made
     finally:
@@ -223,3 +295,39 @@ def test_the_context_manager_stops_the_motors_on_an_exception(link: Link) -> Non
         raise RuntimeError("boom")
     assert driver.closed
     assert link.motors() == (0.0, 0.0)
+
+
+@pytest.fixture(params=DEAD_MAN_LINKS)
+def dead_man_link(request: pytest.FixtureRequest) -> Iterator[Link]:
+    made = make_link(request, request.param)
+    try:
+        yield made
+    finally:
+        made.close()
+
+
+def test_a_killed_drive_leaves_a_robot_that_stops_by_itself(dead_man_link: Link) -> None:
+    link = dead_man_link
+    url = link.drive_url()
+    child = subprocess.Popen(
+        [sys.executable, "-m", "robotctl.cli", "drive", "--driver", url,
+         "--left", "0.4", "--right", "-0.4", "--seconds", "30"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**link.env, "PYTHONPATH": str(REPO)} if link.env else None, cwd=REPO,
+    )
+    try:
+        deadline = time.monotonic() + 15
+        while link.motors() != pytest.approx((0.4, -0.4)):
+            assert child.poll() is None, child.communicate()
+            assert time.monotonic() < deadline, "the robot never drove"
+            time.sleep(0.05)
+        time.sleep(1.0)  # it keeps driving while the process lives (its resends, keep-alive)
+        assert link.motors() == pytest.approx((0.4, -0.4))
+        child.send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        while link.motors() != (0.0, 0.0):
+            assert time.monotonic() - killed < 5, "the robot never stopped"
+        assert time.monotonic() - killed < 1.0
+    finally:
+        child.kill()
+        child.communicate()
