@@ -385,7 +385,7 @@ class AsebaLink:
         return future
 
     def get_variables(self, node: int, start: int, length: int, *, timeout_s: float,
-                      retry_s: float = 0.25) -> tuple[int, ...]:
+                      retry_s: float = 0.12) -> tuple[int, ...]:
         """Read ``length`` words from ``start``: chunks of <= MAX_CHUNK sent back to back, each
         sent again when unanswered for ``retry_s`` (a lost reply); DriverTimeout after
         ``timeout_s`` s."""

@@ -146,7 +146,7 @@ def dead_man_program(desc: Description, watchdog_ms: int, token: int, where: str
                      ) -> tuple[list[int], Layout]:
     """The bytecode of robotctl's on-robot program for the node ``desc`` describes.
 
-    * ``init`` zeroes the targets, sets the timers (``tick_ms``, BEAT_MS), zeroes the block
+    * ``init`` zeroes the targets, sets the timers (``tick_ms``, BEAT_MS), fills the block
       and writes ``token`` into it last (the driver reads it back: the load worked);
     * user event WHEELS_EVENT ``(left, right)`` sets the motor targets and re-arms the
       countdown to ``watchdog_ticks``;
@@ -185,9 +185,11 @@ def dead_man_program(desc: Description, watchdog_ms: int, token: int, where: str
         stop_motors(a)
         a.set(timer, tick_ms(watchdog_ms))
         a.set(timer + 1, BEAT_MS)
-        for i in range(BLOCK_LENGTH):
-            if i != TOKEN:
-                a.set(block + i, 0)
+        prox(a)  # the sensors now, not at their events' next turn (prox: 10 Hz)
+        motor(a)
+        acc(a)
+        a.set(block + BEAT, 0)
+        a.set(block + TICKS, 0)
         a.set(block + TOKEN, token)
 
     def wheels(a: Assembler) -> None:

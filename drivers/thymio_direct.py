@@ -340,8 +340,7 @@ class ThymioDirectDriver(Driver):
 
     def _on_fault(self, fault: NodeFault) -> None:  # on the reader thread
         self._held = (0, 0)
-        self._fault = fault
-        self._link.fail_waiting(fault)
+        self._fault = fault  # the next call raises it (a halted VM still answers reads)
         self._reload.set()
 
     def _serve(self) -> None:
