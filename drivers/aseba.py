@@ -7,7 +7,8 @@ See ``docs/thymio-aseba.md`` in the shared docs for the message table.
 * :func:`encode` / :class:`FrameReader`: framing. The wire has no sync marker or checksum, so the
   reader judges each header (a bounded length, a type the host can receive, a payload that
   parses for that type) and drops one byte at a time until a frame is plausible again; a frame
-  whose tail never arrives (a short read) is given up after ``stale_s`` the same way.
+  whose tail has not arrived ``stale_s`` after the last bytes (a short read) is dropped with
+  all that is held, since the next frame starts after the silence.
 * :class:`Description`: a node's description (named variables -> addresses, local events,
   protocol version, sizes), assembled from the messages in any order, fragments included.
 * :class:`AsebaLink`: a client over a :class:`Transport`: a reader thread dispatches replies to
@@ -154,8 +155,8 @@ class FrameReader:
     """Bytes in, whole plausible messages out; resynchronises after garbage or a short read.
 
     Args:
-        stale_s: a frame whose tail has not arrived this long after its head is given up (its
-            first byte dropped, the rest scanned again), s.
+        stale_s: bytes held for a frame whose tail has not come this long after they arrived
+            are dropped (a short read), s.
         accept: an extra judge of a header, ``accept(source, type)``, e.g. known node ids only.
     """
 
@@ -165,15 +166,20 @@ class FrameReader:
         self.accept = accept
         self.dropped = 0  # bytes discarded while resynchronising
         self._buf = bytearray()
-        self._waiting_since: float | None = None  # when the incomplete head frame began waiting
+        self._waiting_since: float | None = None  # when bytes held last arrived
 
     def feed(self, data: bytes, now: float | None = None) -> list[Message]:
         """Add ``data`` (possibly empty, to let a stale partial frame expire) and return every
         message now complete. ``now`` is ``time.monotonic()`` unless given."""
-        self._buf += data
         now = time.monotonic() if now is None else now
-        out: list[Message] = []
         buf = self._buf
+        if buf and self._waiting_since is not None and now - self._waiting_since > self.stale_s:
+            # a short read: its tail is lost; what is held arrived before the silence, so the
+            # next frame starts after it
+            self.dropped += len(buf)
+            buf.clear()
+        buf += data
+        out: list[Message] = []
         while len(buf) >= 6:
             length, source, type_ = _HEADER.unpack_from(buf)
             if length > MAX_PAYLOAD or not (
@@ -182,19 +188,17 @@ class FrameReader:
                 self._drop()
                 continue
             if len(buf) < 6 + length:
-                if self._waiting_since is None:
-                    self._waiting_since = now
-                elif now - self._waiting_since > self.stale_s:
-                    self._drop()  # a short read: its tail is lost, the next frame is in there
-                    continue
                 break
             payload = bytes(buf[6 : 6 + length])
             if not _parses(type_, payload):
                 self._drop()
                 continue
             del buf[: 6 + length]
-            self._waiting_since = None
             out.append(Message(source, type_, payload))
+        if not buf:
+            self._waiting_since = None
+        elif self._waiting_since is None or data:
+            self._waiting_since = now  # held bytes wait for the rest since the last arrival
         return out
 
     @property
@@ -205,7 +209,6 @@ class FrameReader:
     def _drop(self) -> None:
         del self._buf[:1]
         self.dropped += 1
-        self._waiting_since = None
 
 
 @dataclass

@@ -271,6 +271,8 @@ class ThymioDirectDriver(Driver):
     def _read(self) -> Sensors:
         self._check_link()
         values = self._get_block(self.timeout_s)
+        if values[TOKEN] != self.token:  # a reply spoilt on the line? Ask again
+            values = self._get_block(self.timeout_s)
         if values[TOKEN] != self.token:  # rebooted, or someone loaded another program
             log.warning("%s: node %d lost the program (token %d); reloading", self.where,
                         self.node, values[TOKEN])
