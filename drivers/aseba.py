@@ -173,12 +173,23 @@ class FrameReader:
         message now complete. ``now`` is ``time.monotonic()`` unless given."""
         now = time.monotonic() if now is None else now
         buf = self._buf
+        out: list[Message] = []
         if buf and self._waiting_since is not None and now - self._waiting_since > self.stale_s:
-            # a short read: its tail is lost; what is held arrived before the silence, so the
-            # next frame starts after it
+            # a short read: the frame waiting for its tail will not get it; what is held
+            # arrived before the silence, so it is scanned as it is (whole frames in it kept)
+            out += self._scan(final=True)
             self.dropped += len(buf)
             buf.clear()
         buf += data
+        out += self._scan(final=False)
+        if not buf:
+            self._waiting_since = None
+        elif self._waiting_since is None or data:
+            self._waiting_since = now  # held bytes wait for the rest since the last arrival
+        return out
+
+    def _scan(self, final: bool) -> list[Message]:
+        buf = self._buf
         out: list[Message] = []
         while len(buf) >= 6:
             length, source, type_ = _HEADER.unpack_from(buf)
@@ -188,6 +199,9 @@ class FrameReader:
                 self._drop()
                 continue
             if len(buf) < 6 + length:
+                if final:
+                    self._drop()
+                    continue
                 break
             payload = bytes(buf[6 : 6 + length])
             if not _parses(type_, payload):
@@ -195,10 +209,6 @@ class FrameReader:
                 continue
             del buf[: 6 + length]
             out.append(Message(source, type_, payload))
-        if not buf:
-            self._waiting_since = None
-        elif self._waiting_since is None or data:
-            self._waiting_since = now  # held bytes wait for the rest since the last arrival
         return out
 
     @property

@@ -77,7 +77,8 @@ log = logging.getLogger(__name__)
 THYMIO_MAX_SPEED = 500
 DEFAULT_TCP_PORT = 33333
 POLL_S = 0.2  # the watcher reads the block when no read() came back for this long, s
-STALE_S = 0.6  # no reply (or a frozen heartbeat) for this long: dead (or halted), s
+STALE_S = 0.8  # no reply (or a frozen heartbeat) for this long: dead (or halted), s
+RETRY_S = 0.12  # a request unanswered this long is taken for lost and sent again, s
 SERIAL_SETTLE_S = 0.2  # after opening a serial port, before the first LIST_NODES, s
 
 
@@ -366,7 +367,7 @@ class ThymioDirectDriver(Driver):
                     if poll.exception() is None:
                         self._note(poll.result())
                     poll = None
-                elif poll is not None and now - poll_at > 0.3:
+                elif poll is not None and now - poll_at > RETRY_S:
                     poll.cancel()
                     poll = None  # lost: ask again
                 if poll is None and now - self._answered_at > POLL_S:

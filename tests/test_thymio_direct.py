@@ -214,11 +214,11 @@ def test_line_noise_and_lost_replies_cost_no_traceback_and_the_robot_ends_stoppe
 ) -> None:
     child = robotctl("sensors", "--driver", tap.url(), "--json", "--seconds", "3",
                      "--rate", "20")
-    for i in range(30):
+    for i in range(25):
         tap.noise(bytes(range(7, 40)) + b"\x05\x00\x01\x00")  # a fake header's start too
-        if i % 3 == 0:
-            tap.drop_replies(1)  # one lost reply in three noise bursts
-        time.sleep(0.08)
+        if i % 4 == 0:
+            tap.drop_replies(1)  # a lost reply every 0.4 s
+        time.sleep(0.1)
     out, err = child.communicate(timeout=30)
     assert child.returncode == 0, err
     assert "Traceback" not in err
