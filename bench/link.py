@@ -1,4 +1,4 @@
-"""Latency of the Thymio link through the real stack, beside the raw D-Bus calls it is built on.
+"""Latency of the Thymio links: through medulla on D-Bus, and over the robot's own wire.
 
 Starts a private stack (dbus-daemon, headless asebaplayground, asebamedulla; tests/aseba_stack.py)
 and prints median and p99 of robotctl's ``ThymioDBusDriver.set_wheels()`` and ``read()`` next to
@@ -7,10 +7,18 @@ dbus-next connection (the peer: what a user scripting medulla by hand would call
 call by call, then the stop latency of the on-robot dead-man timer after a controller process is
 SIGKILLed. Needs Debian's aseba, dbus and an en_US.UTF-8 locale (it says what to install).
 
+Then the direct links (``thymio+tcp`` straight to a second playground's port, ``thymio+serial``
+through a real pty bridged to it: tests/aseba_tap.py): the same two calls, and the driver's own
+CPU per call against an instant responder (tests/aseba_fake.py's fake node in another process
+over a socketpair, answering at once), which separates the protocol's cost from the playground's
+30 ms simulation step. CPU is ``time.process_time()`` of this process: the caller, the link's
+reader thread and the driver's watcher together.
+
 Examples (from the repository root)::
 
-    .venv/bin/python -m bench.link --quick    # 200 writes, 30 reads, 2 stop trials: ~30 s
+    .venv/bin/python -m bench.link --quick    # 200 writes, 30 reads, 2 stop trials: ~40 s
     .venv/bin/python -m bench.link            # the documented run: 500 writes, 100 reads, 5 trials
+    .venv/bin/python -m bench.link --direct   # the direct links only
 
 Figures are whole-machine wall times: noisy, for sizing, not for thresholds.
 """
@@ -18,8 +26,10 @@ Figures are whole-machine wall times: noisy, for sizing, not for thresholds.
 from __future__ import annotations
 
 import argparse
+import os
 import selectors
 import signal
+import socket
 import statistics
 import subprocess
 import sys
@@ -31,7 +41,10 @@ from pathlib import Path
 from bench.machine import deb_version, describe, load
 from drivers import open_driver
 from drivers.thymio_dbus import SENSORS_VARIABLE, WHEELS_EVENT
+from drivers.thymio_direct import ThymioDirectDriver
+from tests.aseba_fake import FakeNode, SocketTransport
 from tests.aseba_stack import INSTALL, NODE, AsebaStack, missing_components
+from tests.aseba_tap import Playground, Tap
 
 REPO = Path(__file__).resolve().parents[1]
 WATCHDOG_MS = 500
@@ -97,6 +110,69 @@ def stop_trial(stack: AsebaStack) -> tuple[float, float]:
 
 
 
+def measure(url: str, writes: int, reads: int) -> tuple[list[float], list[float]]:
+    """Wall times, ms, of ``writes`` set_wheels() then ``reads`` read() through ``url``."""
+    with open_driver(url) as drv:
+        commands = iter([(0.3, -0.3), (-0.3, 0.3)] * writes)
+        w = timed([lambda: drv.set_wheels(*next(commands))], writes)[0]
+        drv.stop()
+        r = timed([drv.read], reads)[0]
+    return w, r
+
+
+def direct_links(root: Path, writes: int, reads: int) -> None:
+    """thymio+tcp straight to a playground and thymio+serial through a pty bridge."""
+    pg = Playground(root)
+    try:
+        pg.wait_no_client()
+        tcp = measure(pg.url(), writes, reads)
+        tap = Tap(pg, mode="pty")
+        try:
+            pty = measure(tap.url(), writes, reads)
+        finally:
+            tap.close()
+        for label, (w, r) in (("thymio+tcp (playground)", tcp),
+                              ("thymio+serial (pty bridge)", pty)):
+            print(line(f"{label} set_wheels()", w))
+            print(line(f"{label} read()", r))
+    finally:
+        pg.close()
+
+
+def instant_responder(n: int) -> None:
+    """The driver's own CPU and wall time per call against a node that answers at once."""
+    ours, theirs = socket.socketpair()
+    pid = os.fork()
+    if pid == 0:  # the fake node: its CPU is not ours
+        ours.close()
+        node = FakeNode(sock=theirs)
+        node.record = False
+        node.wait()
+        os._exit(0)
+    theirs.close()
+    try:
+        drv = ThymioDirectDriver("thymio+tcp://instant", SocketTransport(ours, "instant"))
+        try:
+            for what, call in (("read()", drv.read),
+                               ("set_wheels()", lambda: drv.set_wheels(0.3, -0.3))):
+                for _ in range(50):
+                    call()  # warm up
+                wall, cpu0 = [], time.process_time()
+                for _ in range(n):
+                    began = time.perf_counter()
+                    call()
+                    wall.append((time.perf_counter() - began) * 1000)
+                cpu_ms = (time.process_time() - cpu0) / n * 1000
+                p99 = statistics.quantiles(wall, n=100)[98]
+                print(f"instant responder {what:<13} CPU {cpu_ms:6.3f} ms per call   wall "
+                      f"median {statistics.median(wall):6.3f} ms  p99 {p99:6.3f} ms  ({n} calls)")
+            drv.stop()
+        finally:
+            drv.close()
+    finally:
+        os.waitpid(pid, 0)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -104,14 +180,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reads", type=int, default=100, help="read calls (100)")
     parser.add_argument("--trials", type=int, default=5, help="SIGKILL stop trials (5)")
     parser.add_argument("--quick", action="store_true", help="200 writes, 30 reads, 2 trials")
+    parser.add_argument("--direct", action="store_true",
+                        help="only the direct links (thymio+tcp, thymio+serial), no medulla")
+    parser.add_argument("--instant", type=int, default=5000,
+                        help="calls against the instant responder (5000)")
     args = parser.parse_args(argv)
     if args.quick:
-        args.writes, args.reads, args.trials = 200, 30, 2
+        args.writes, args.reads, args.trials, args.instant = 200, 30, 2, 2000
     print(describe(f"aseba {deb_version('aseba')}"))
     missing = missing_components()
     if missing:
         print(f"missing {', '.join(missing)}; install with: {INSTALL}", file=sys.stderr)
         return 1
+    if not args.direct:
+        medulla(args)
+    print(f"direct links ({args.writes} writes and {args.reads} reads each):")
+    with tempfile.TemporaryDirectory(prefix="thymio-direct-") as root:
+        direct_links(Path(root), args.writes, args.reads)
+    instant_responder(args.instant)
+    print(f"after the run: {load()}")
+    return 0
+
+
+def medulla(args: argparse.Namespace) -> None:
+    """The D-Bus link through medulla, beside raw D-Bus calls, and the dead-man's stop."""
     with tempfile.TemporaryDirectory(prefix="thymio-bench-") as root:
         stack = AsebaStack(Path(root))
         try:
@@ -146,8 +238,6 @@ def main(argv: list[str] | None = None) -> int:
                       f"({len(ms)} trials)")
         finally:
             stack.close()
-    print(f"after the run: {load()}")
-    return 0
 
 
 if __name__ == "__main__":

@@ -90,14 +90,18 @@ class MiniVM:
 
 
 class FakeNode:
-    """A node answering on one end of a socketpair (``client``: give it to the driver)."""
+    """A node answering on one end of a socketpair (``client``: give it to the driver), or on
+    ``sock``. It keeps every message it received (``received``) unless ``record`` is False."""
 
-    def __init__(self, node_id: int = 1) -> None:
+    def __init__(self, node_id: int = 1, sock: socket.socket | None = None) -> None:
         self.node_id = node_id
         self.vm = MiniVM()
         self.running = False
         self.received: list[tuple[int, tuple[int, ...]]] = []  # (type, words)
-        self.client, self._sock = socket.socketpair()
+        if sock is None:
+            self.client, self._sock = socket.socketpair()
+        else:  # serve a socket made elsewhere (another process's fake)
+            self.client, self._sock = None, sock  # type: ignore[assignment]
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="fake-aseba", daemon=True)
         self._thread.start()
@@ -106,6 +110,10 @@ class FakeNode:
         self._stopping.set()
         self._thread.join(2)
         self._sock.close()
+
+    def wait(self) -> None:
+        """Serve until the other end closes."""
+        self._thread.join()
 
     def _send(self, type_: int, payload: bytes) -> None:
         self._sock.sendall(frame(type_, payload, self.node_id))
@@ -118,8 +126,11 @@ class FakeNode:
         for name in EVENTS:
             self._send(0x9002, text(name) + text(""))
 
+    record = True
+
     def _handle(self, type_: int, words: tuple[int, ...]) -> None:
-        self.received.append((type_, words))
+        if self.record:
+            self.received.append((type_, words))
         vm = self.vm
         if type_ == 0xA011:
             self._send(0x900C, struct.pack("<H", 5))

@@ -89,6 +89,7 @@ class Tap:
         playground.wait_no_client()
         self._up = socket.create_connection(("127.0.0.1", playground.port), timeout=5)
         self._up.settimeout(None)
+        self._up.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._lock = threading.Condition()
         self._user_events: list[tuple[float, tuple[int, ...]]] = []
         self._replies: dict[tuple[int, int], tuple[int, ...]] = {}
