@@ -120,7 +120,7 @@ def measure(url: str, writes: int, reads: int) -> tuple[list[float], list[float]
     return w, r
 
 
-def direct_links(root: Path, writes: int, reads: int) -> None:
+def direct_links(root: Path, writes: int, reads: int, trials: int) -> None:
     """thymio+tcp straight to a playground and thymio+serial through a pty bridge."""
     pg = Playground(root)
     try:
@@ -135,8 +135,42 @@ def direct_links(root: Path, writes: int, reads: int) -> None:
                               ("thymio+serial (pty bridge)", pty)):
             print(line(f"{label} set_wheels()", w))
             print(line(f"{label} read()", r))
+        tap = Tap(pg, mode="pty")
+        try:
+            ms = [direct_stop_trial(tap) for _ in range(trials)]
+        finally:
+            tap.close()
+        print(f"thymio+serial stop (watchdog {WATCHDOG_MS} ms) after the SIGKILL median "
+              f"{statistics.median(ms):5.0f} ms  min {min(ms):5.0f}  max {max(ms):5.0f} "
+              f"({len(ms)} trials)")
     finally:
         pg.close()
+
+
+def direct_stop_trial(tap: Tap) -> float:
+    """SIGKILL a driving controller on the pty; ms from the kill to the targets at zero, as
+    the tap reads them."""
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD, tap.url(watchdog_ms=WATCHDOG_MS), str(CHILD_PERIOD_S)],
+        stdout=subprocess.PIPE, env={**os.environ, "PYTHONPATH": str(REPO)}, text=True,
+    )
+    try:
+        with selectors.DefaultSelector() as sel:
+            sel.register(child.stdout, selectors.EVENT_READ)
+            if not sel.select(15):
+                raise TimeoutError("the controller process never started driving")
+        time.sleep(1.0)
+        child.send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        child.wait(5)
+        while tap.motors() != (0.0, 0.0):
+            if time.monotonic() - killed > 5:
+                raise TimeoutError("the robot never stopped")
+        return (time.monotonic() - killed) * 1000
+    finally:
+        child.kill()
+        child.wait(5)
+        child.stdout.close()
 
 
 def instant_responder(n: int) -> None:
@@ -196,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         medulla(args)
     print(f"direct links ({args.writes} writes and {args.reads} reads each):")
     with tempfile.TemporaryDirectory(prefix="thymio-direct-") as root:
-        direct_links(Path(root), args.writes, args.reads)
+        direct_links(Path(root), args.writes, args.reads, args.trials)
     instant_responder(args.instant)
     print(f"after the run: {load()}")
     return 0

@@ -126,7 +126,7 @@ def _parses(type_: int, payload: bytes) -> bool:
     if type_ not in _FROM_NODE:
         return False
     if type_ == NODE_PRESENT:
-        return n in (2, 4)
+        return n % 2 == 0 and 2 <= n <= 16
     if type_ == VARIABLES:
         return n % 2 == 0 and 4 <= n <= 2 + 2 * (MAX_PAYLOAD // 2 - 1)
     if type_ == DESCRIPTION:

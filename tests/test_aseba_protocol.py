@@ -33,7 +33,12 @@ from drivers.aseba_program import (
     watchdog_ticks,
 )
 from drivers.thymio_direct import ThymioDirectDriver
-from robotctl.errors import DriverDisconnected, DriverProtocolError, DriverTimeout
+from robotctl.errors import (
+    DriverDisconnected,
+    DriverNotFound,
+    DriverProtocolError,
+    DriverTimeout,
+)
 from tests.aseba_fake import ADDRESS, EVENTS, FakeNode, MiniVM, SocketTransport, frame, text
 from tests.aseba_fake import VARIABLES as FAKE_VARIABLES
 
@@ -282,3 +287,9 @@ def test_driver_over_an_instant_node(node: FakeNode) -> None:
     finally:
         drv.close()
     assert node.vm.variables[57:59] == [0, 0]
+
+
+def test_a_node_id_that_does_not_answer_is_not_found(node: FakeNode) -> None:
+    with pytest.raises(DriverNotFound, match=r"fake:4: node 5 did not answer \(nodes: 1\)"):
+        ThymioDirectDriver("thymio+tcp://fake?node=5", SocketTransport(node.client, "fake:4"),
+                           node=5)
