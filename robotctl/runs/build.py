@@ -7,9 +7,10 @@ turns a validated :class:`~robotctl.runs.config.RunConfig` into the same objects
 :class:`~robotctl.loop.controller.Controller`, and, given a run directory, the run store.
 
 The :class:`~robotctl.runs.run.Run` records as it goes (see there). A run killed at any moment
-leaves a consistent directory; ``resume=True`` continues it from its checkpoint: the unfinished episode is dropped
-from the store and run again, so with the lockstep clock the finished run equals an
-uninterrupted one. An interrupted run keeps the checkpoint of its last finished episode.
+leaves a consistent directory; ``resume=True`` continues it from its checkpoint: the unfinished
+episode is dropped from the store and run again, so with the lockstep clock the finished run
+equals an uninterrupted one. An interrupted run keeps the checkpoint of its last finished
+episode.
 """
 
 from __future__ import annotations
@@ -17,34 +18,27 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import math
-import os
-import platform
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 
 from drivers.base import Camera, open_driver
-from robotctl.common import seeding
-from robotctl.common.atomic_files import read_extra, write_json
 from drivers.clock import RealClock
-from robotctl.runs.config import RunConfig, from_mapping
-from robotctl.loop.env import PromptResetter, Resetter, RobotEnv, SimResetter
-from robotctl.errors import CheckpointError, ConfigError, DriverError
-from robotctl.loop.explore import ExploreConfig, make_explorer
-from robotctl.learners import Learner, load_checkpoint, make_learner
-from robotctl.loop.learner_thread import LearnerThread
+from robotctl.common import seeding
+from robotctl.common.atomic_files import read_extra
+from robotctl.errors import CheckpointError, ConfigError
+from robotctl.learners import load_checkpoint, make_learner
 from robotctl.loop.controller import Controller, EpisodeResult, StepRecord
+from robotctl.loop.env import PromptResetter, Resetter, RobotEnv, SimResetter
+from robotctl.loop.explore import ExploreConfig, make_explorer
+from robotctl.loop.learner_thread import LearnerThread
 from robotctl.loop.reflexes import Reflexes
-from robotctl.runs.dynamic_upa import DynamicUPA
-from robotctl.tasks import RF_TASKS
 from robotctl.runs.checkpoints import latest_checkpoint
-from robotctl.runs.run import SUMMARY, Run, versions
+from robotctl.runs.config import RunConfig, from_mapping
 from robotctl.runs.directory import RunDirectory
+from robotctl.runs.dynamic_upa import DynamicUPA
+from robotctl.runs.run import SUMMARY, Run, versions
 from robotctl.runs.store import RunStore
-from robotctl.tasks import CentreTask, CorridorTask, ObstacleTask, Task, WallTask
+from robotctl.tasks import RF_TASKS, CentreTask, CorridorTask, ObstacleTask, Task, WallTask
 from robotctl.tasks.steering import SteeringTask
 from robotctl.vision import ColourClassifier
 
