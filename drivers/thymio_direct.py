@@ -8,8 +8,10 @@ URLs::
 
 Options (both schemes): ``node`` (the Aseba node id, needed only when several answer),
 ``max_speed`` (motor units for 1.0, 1..500, default 500), ``watchdog_ms`` (the on-robot dead-man,
-100..30000, default 500), ``timeout_s`` (the longest one call waits, 0.1..60, default 2). The
-port of ``thymio+tcp`` defaults to 33333.
+100..30000, default 500), ``timeout_s`` (the longest one call waits, 0.1..60, default 2),
+``dead_s`` (no reply for this long and the node is taken for dead, 0.3..60, default 0.8: a lost
+robot is noticed within a second; more on a link whose replies can stall, e.g. a simulator on a
+starved machine). The port of ``thymio+tcp`` defaults to 33333.
 
 At open the driver lists the nodes (LIST_NODES every second on serial, after 200 ms), reads the
 node's description (variable addresses differ between robot and playground), zeroes the motor
@@ -26,7 +28,7 @@ countdown; names and units are those of ``thymio+dbus``.
 
 Failures: the transport failing (port gone, connection closed) fails every call at once with
 DriverDisconnected naming the port. A watcher reads the block itself when no ``read()`` did for
-0.2 s; no reply for ``STALE_S`` makes the node dead (DriverDisconnected, every call at once)
+0.2 s; no reply for ``dead_s`` makes the node dead (DriverDisconnected, every call at once)
 until it answers again; replies with a frozen heartbeat mean the program halted: the driver zeroes
 the targets and reloads it. A fault reported by the VM (NodeFault) is raised by the next call,
 after the targets were zeroed and the program reloaded. To reconnect after DriverDisconnected,
@@ -77,7 +79,7 @@ log = logging.getLogger(__name__)
 THYMIO_MAX_SPEED = 500
 DEFAULT_TCP_PORT = 33333
 POLL_S = 0.2  # the watcher reads the block when no read() came back for this long, s
-STALE_S = 0.8  # no reply (or a frozen heartbeat) for this long: dead (or halted), s
+DEAD_S = 0.8  # default dead_s: no reply (or a frozen heartbeat) this long: dead (or halted), s
 RETRY_S = 0.12  # a request unanswered this long is taken for lost and sent again, s
 SERIAL_SETTLE_S = 0.2  # after opening a serial port, before the first LIST_NODES, s
 
@@ -163,16 +165,17 @@ class ThymioDirectDriver(Driver):
         url: the URL text.
         transport: an open byte pipe to the Aseba network (closed with the driver).
         node: the node id to drive, or None for the only one that answers.
-        max_speed, watchdog_ms, timeout_s: as the URL options.
+        max_speed, watchdog_ms, timeout_s, dead_s: as the URL options.
         settle_s: wait this long after opening before LIST_NODES (serial: 0.2 s).
     """
 
     def __init__(self, url: str, transport: Transport, *, node: int | None = None,
                  max_speed: int = THYMIO_MAX_SPEED, watchdog_ms: int = 500,
-                 timeout_s: float = 2.0, settle_s: float = 0.0) -> None:
+                 timeout_s: float = 2.0, dead_s: float = DEAD_S, settle_s: float = 0.0) -> None:
         super().__init__(url)
         self.where = transport.name
         self.max_speed, self.watchdog_ms, self.timeout_s = max_speed, watchdog_ms, timeout_s
+        self.dead_s = dead_s
         self.node = -1
         self.layout: Layout | None = None
         self.token = 0
@@ -380,9 +383,9 @@ class ThymioDirectDriver(Driver):
                 log.debug("%s: watcher: %s", self.where, e)
 
     def _judge(self, now: float) -> None:
-        if self._dead is not None or now - self._beat_at <= STALE_S:
+        if self._dead is not None or now - self._beat_at <= self.dead_s:
             return
-        if now - self._answered_at <= STALE_S:  # it answers, its heartbeat is frozen: halted
+        if now - self._answered_at <= self.dead_s:  # it answers, its heartbeat is frozen: halted
             log.warning("%s: node %d answers but its heartbeat stopped: program halted",
                         self.where, self.node)
             self._held = (0, 0)
@@ -413,13 +416,14 @@ def _options(url: DriverURL, options: dict[str, Any]) -> dict[str, Any]:
         "max_speed": url.take_int("max_speed", THYMIO_MAX_SPEED, lo=1, hi=THYMIO_MAX_SPEED),
         "watchdog_ms": url.take_int("watchdog_ms", 500, lo=100, hi=30000),
         "timeout_s": url.take_float("timeout_s", 2.0, lo=0.1, hi=60.0),
+        "dead_s": url.take_float("dead_s", DEAD_S, lo=0.3, hi=60.0),
     }
     url.finish()
     return parsed
 
 
 def open_serial(url: DriverURL, **options: Any) -> ThymioDirectDriver:
-    """Open ``thymio+serial://<device path>?node=&max_speed=&watchdog_ms=&timeout_s=``."""
+    """Open ``thymio+serial://<device path>?node=&max_speed=&watchdog_ms=&timeout_s=&dead_s=``."""
     if url.host or not url.path or url.path == "/":
         raise ConfigError(f"driver URL {url.text!r}: expected thymio+serial://<device path>, "
                           "e.g. thymio+serial:///dev/ttyACM0 (three slashes)")
@@ -429,7 +433,7 @@ def open_serial(url: DriverURL, **options: Any) -> ThymioDirectDriver:
 
 
 def open_tcp(url: DriverURL, **options: Any) -> ThymioDirectDriver:
-    """Open ``thymio+tcp://host[:port]?node=&max_speed=&watchdog_ms=&timeout_s=``."""
+    """Open ``thymio+tcp://host[:port]?node=&max_speed=&watchdog_ms=&timeout_s=&dead_s=``."""
     host, _, port_text = url.host.rpartition(":") if ":" in url.host else (url.host, "", "")
     if not host or url.path not in ("", "/"):
         raise ConfigError(f"driver URL {url.text!r}: expected thymio+tcp://host:port, "

@@ -29,6 +29,10 @@ from typing import Any
 from tests.aseba_stack import AsebaStack, _tcp_states, require_components
 
 HEADER = struct.Struct("<HHH")
+DEAD_S = 3.0
+"""The direct links' ``dead_s`` in these tests unless one asks for another: a playground on a
+loaded CI machine (two stages, one emulated) can stall past the driver's default 0.8 s, which
+only the test of that very timing (and its margin) is about."""
 
 
 class Playground:
@@ -41,8 +45,8 @@ class Playground:
         self._stack.start_playground()
 
     def url(self, **options: object) -> str:
-        query = "&".join(f"{k}={v}" for k, v in options.items())
-        return f"thymio+tcp://127.0.0.1:{self.port}" + (f"?{query}" if query else "")
+        query = "&".join(f"{k}={v}" for k, v in {"dead_s": DEAD_S, **options}.items())
+        return f"thymio+tcp://127.0.0.1:{self.port}?{query}"
 
     def kill(self) -> float:
         """SIGKILL the playground; the monotonic time of the kill."""
@@ -55,7 +59,7 @@ class Playground:
     def restart(self) -> None:
         self._stack.start_playground()
 
-    def wait_no_client(self, timeout_s: float = 5.0) -> None:
+    def wait_no_client(self, timeout_s: float = 20.0) -> None:
         """Until the playground has closed its side of every connection (a new client before
         that can crash it)."""
         deadline = time.monotonic() + timeout_s
@@ -118,10 +122,10 @@ class Tap:
 
     # -- urls --------------------------------------------------------------------------------------
     def url(self, **options: object) -> str:
-        query = "&".join(f"{k}={v}" for k, v in options.items())
+        query = "&".join(f"{k}={v}" for k, v in {"dead_s": DEAD_S, **options}.items())
         base = (f"thymio+serial://{self.path}" if self.mode == "pty"
                 else f"thymio+tcp://127.0.0.1:{self.port}")
-        return base + (f"?{query}" if query else "")
+        return f"{base}?{query}"
 
     @property
     def where(self) -> str:

@@ -1,6 +1,7 @@
 """``robotctl run`` on real links with replayed camera frames: a Khepera II emulator on a pty,
-and a Thymio through the real stack (dbus-daemon, asebaplayground, asebamedulla) whose medulla
-is restarted under it."""
+a Thymio through the real stack (dbus-daemon, asebaplayground, asebamedulla) whose medulla is
+restarted under it, and a Thymio over its own wire (``thymio+tcp``) whose playground is killed
+and started again under it."""
 
 from __future__ import annotations
 
@@ -10,8 +11,11 @@ from pathlib import Path
 import pytest
 
 from drivers import open_driver
+from drivers.aseba import AsebaLink
+from drivers.thymio_direct import TcpTransport
 from robotctl.vision import ColourClassifier
 from tests.aseba_stack import require_components, running_stack
+from tests.aseba_tap import Playground
 from tests.daemon_harness import Daemon
 from tests.khepera_emulator import KheperaEmulator
 
@@ -90,3 +94,40 @@ def test_thymio_daemon_survives_a_medulla_restart_and_stops_on_sigterm(tmp_path,
     assert targets == (0, 0), "SIGTERM must leave the Thymio stopped"
     rows = d.episodes()
     assert [e["index"] for e in rows] == list(range(len(rows)))  # one run, carried on
+
+
+def test_thymio_tcp_daemon_survives_a_playground_restart_and_stops_on_sigterm(tmp_path, frames):
+    (tmp_path / "aseba").mkdir()
+    playground = Playground(tmp_path / "aseba")
+    try:
+        cfg = config(playground.url(watchdog_ms=500), frames).replace(
+            "reconnect_min_s = 0.2", "reconnect_min_s = 0.5").replace(  # the playground's pace
+            "steps_per_episode = 6", "steps_per_episode = 40")  # the kill lands mid-episode
+        with Daemon(tmp_path / "d", cfg) as d:
+            d.wait_ready(90)
+            d.wait_for("an episode", lambda: len(d.episodes()) >= 1, 90)
+            d.wait_for("steps into the next", lambda: d.status().get("episode", 0) >= 1
+                       and d.status().get("step", 0) >= 3, 60)
+            playground.kill()  # mid-episode: the robot vanishes
+            d.wait_for("the lost link", lambda: "robot link lost" in d.stderr(), 30)
+            assert d.proc.poll() is None  # the daemon stays up
+            assert d.status()["link"] == "down"
+            playground.restart()
+            before = len(d.episodes())
+            d.wait_for("reconnected", lambda: d.status()["link"] == "connected", 60)
+            d.wait_for("episodes after the restart", lambda: len(d.episodes()) > before + 1, 90)
+            assert d.terminate() < 2.0
+            assert d.proc.returncode == 0, d.stderr()
+        playground.wait_no_client()
+        link = AsebaLink(TcpTransport("127.0.0.1", playground.port, 2.0))  # not a driver:
+        try:  # opening one would zero the targets itself
+            assert link.list_nodes(2.0) == {1: 5}
+            targets = link.get_variables(1, 57, 2, timeout_s=2)  # motor.{left,right}.target
+        finally:
+            link.close()
+    finally:
+        playground.close()
+    assert targets == (0, 0), "SIGTERM must leave the Thymio stopped"
+    rows = d.episodes()
+    assert [e["index"] for e in rows] == list(range(len(rows)))  # one run, carried on
+    assert "disconnected" in [e["outcome"] for e in rows], "the cut episode is recorded"

@@ -13,7 +13,10 @@ Five links, each watched from the robot's side rather than through the driver un
   command lines it received.
 
 The Thymio links also promise the on-robot dead-man: a ``robotctl drive`` SIGKILLed mid-drive
-leaves a robot that stops by itself within a second.
+leaves a robot that stops by itself within a second. Every real link promises reconnection: a
+link lost mid-drive (medulla ended, the cable pulled) fails the driver's calls with a
+DriverError within seconds, its close() stays safe, and a new driver drives once the robot is
+back (what ``robotctl run`` does with its back-off).
 
 Every case starts the components it needs; a missing aseba component skips the Thymio cases
 (fails them under ROBOTCTL_REQUIRE_COMPONENTS=1). Commands spin the robot on the spot, so the
@@ -82,6 +85,14 @@ class Link(ABC):
         """A URL for a ``robotctl drive`` child process (links with a dead-man only)."""
         raise NotImplementedError
 
+    def lose(self) -> None:
+        """Take the link away from the drivers open on it (real links only)."""
+        raise NotImplementedError
+
+    def restore(self) -> None:
+        """Bring the robot back, as a re-plugged cable or a restarted medulla would."""
+        raise NotImplementedError
+
     env: dict[str, str] = {}
 
 
@@ -132,10 +143,18 @@ class ThymioLink(Link):
                    if c.sender == peer.name and c.member == "PingNetwork")
         return sum(c.member == "SendEventName" for c in calls[:last])
 
+    def lose(self) -> None:
+        self.stack.stop_medulla()
+
+    def restore(self) -> None:
+        self.stack.start_medulla()
+
     def close(self) -> None:
         try:
             super().close()
         finally:
+            if self.stack.medulla is None or self.stack.medulla.poll() is not None:
+                self.stack.start_medulla()  # the module's shared stack, as it was
             self.monitor.close()
 
 
@@ -147,7 +166,15 @@ class DirectLink(Link):
     def __init__(self, playground: Playground, mode: str) -> None:
         super().__init__()
         self.name = "thymio+serial" if mode == "pty" else "thymio+tcp"
+        self.playground, self.mode = playground, mode
         self.tap = Tap(playground, mode=mode)
+
+    def lose(self) -> None:
+        self.tap.cut()
+
+    def restore(self) -> None:  # a re-plugged cable: a new device node or port
+        self.tap.close()
+        self.tap = Tap(self.playground, mode=self.mode)
 
     def _open(self) -> Driver:
         return open_driver(self.tap.url(max_speed=500))
@@ -207,6 +234,13 @@ class KheperaLink(Link):
 
     def sent(self) -> int:
         return len(self.emu.lines("D"))
+
+    def lose(self) -> None:
+        self.emu.hang_up()
+
+    def restore(self) -> None:  # a re-plugged cable: a new device node
+        self.emu.close()
+        self.emu = KheperaEmulator(proximity=(5,) * 8)
 
     def close(self) -> None:
         try:
@@ -331,3 +365,40 @@ def test_a_killed_drive_leaves_a_robot_that_stops_by_itself(dead_man_link: Link)
     finally:
         child.kill()
         child.communicate()
+
+
+LOSABLE_LINKS = ["thymio+dbus", "thymio+serial", "thymio+tcp", "khepera+serial"]
+
+
+@pytest.fixture(params=LOSABLE_LINKS)
+def losable_link(request: pytest.FixtureRequest) -> Iterator[Link]:
+    made = make_link(request, request.param)
+    try:
+        yield made
+    finally:
+        made.close()
+
+
+def test_a_lost_link_fails_the_driver_and_a_new_one_drives_once_the_robot_is_back(
+    losable_link: Link,
+) -> None:
+    link = losable_link
+    driver = link.open()
+    driver.set_wheels(0.2, -0.2)
+    assert link.motors() == pytest.approx((0.2, -0.2))
+    link.lose()
+    lost = time.monotonic()
+    with pytest.raises(DriverError):
+        while time.monotonic() - lost < 10:
+            driver.read()
+            driver.set_wheels(0.2, -0.2)
+            time.sleep(0.05)
+    assert time.monotonic() - lost < 5.0, "the lost link went unnoticed"
+    driver.close()  # safe on a lost link
+    assert driver.closed
+    link.restore()
+    again = link.open()
+    again.set_wheels(-0.2, 0.2)
+    assert link.motors() == pytest.approx((-0.2, 0.2))
+    again.close()
+    assert link.motors() == (0.0, 0.0)

@@ -257,7 +257,7 @@ def test_a_killed_playground_fails_a_drive_in_one_line_within_two_seconds(tmp_pa
 def test_a_silent_node_is_dead_within_a_second_and_revives(tmp_path: Path) -> None:
     pg = Playground(tmp_path)
     try:
-        with open_driver(pg.url(timeout_s=5)) as drv:
+        with open_driver(pg.url(timeout_s=5, dead_s=0.8)) as drv:  # the default
             drv.set_wheels(0.2, -0.2)
             time.sleep(0.3)
             pg.pause(True)
