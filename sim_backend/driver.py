@@ -11,8 +11,12 @@ A Khepera scenario's driver reads like the serial Khepera driver: ``proximity`` 
 readings in 10-bit units (0..1023, :mod:`sim_backend.sensors`), ``wheel_speeds`` normalised, and
 ``odometry`` integrated from wheel encoders of 0.08 mm per pulse (from the pose of the last
 placement; the serial driver's starts at its opening). It has no ``ambient`` light readings and
-no camera. :attr:`SimDriver.collisions` counts the robot's bumps into walls and obstacles. A
-scenario with a range finder adds its ``range_scan`` to every reading.
+no camera. A Thymio in an IR arena (``sim://obstacle?robot=thymio``) reads like the
+``thymio+dbus`` driver: ``proximity`` its seven ``prox.horizontal`` readings (0..4505,
+:mod:`sim_backend.thymio_ir`), ``ground`` its two ``prox.ground.delta``, ``wheel_speeds``
+normalised, and no odometry (nor acceleration: no accelerometer is simulated).
+:attr:`SimDriver.collisions` counts the robot's bumps into walls and obstacles. A scenario with a
+range finder adds its ``range_scan`` to every reading.
 """
 
 from __future__ import annotations
@@ -28,8 +32,7 @@ from drivers.base import Driver, DriverURL, Frame, Pose, Sensors, integrate_arc
 from robotctl.errors import ConfigError
 from sim_backend.camera import CeilingRenderer, Lighting
 from sim_backend.clock import SimClock
-from sim_backend.scenarios import SCENARIOS, Scenario
-from sim_backend.sensors import IRRing
+from sim_backend.scenarios import SCENARIOS, VARIANTS, Scenario
 from sim_backend.world import World
 
 EVENT_KINDS = ("wheels", "read", "capture", "preview", "place")
@@ -37,6 +40,7 @@ PREVIEW_STREAM = 0x5EE  # the previews' noise stream beside the driver's seed
 METRES_PER_PULSE = 0.08e-3  # the Khepera II's wheel encoders
 FREE_MARGIN_M = 0.01  # a free start keeps this far from walls and obstacles
 ROBOTS = {"thymio2": "thymio", "khepera2": "khepera"}  # RobotSpec name -> URL name
+ENCODER_ROBOTS = frozenset({"khepera2"})  # whose link reports odometry from wheel encoders
 EVENT_LOG_LENGTH = 10_000  # events kept (the newest): a simulator can run for days
 
 
@@ -116,7 +120,7 @@ class SimDriver(Driver):
             renderer = CeilingRenderer(scenario.camera, scenario.patches,
                                        lighting=Lighting(noise_std=noise_std), seed=seed)
             self._camera = SimCamera(self, renderer, seed=seed)
-        self.ir = IRRing(self.world, scenario.ir, seed=seed) if scenario.ir is not None else None
+        self.ir = scenario.ir.make(self.world, seed=seed) if scenario.ir is not None else None
         self._clock = SimClock(self.world, realtime=realtime)
         self._scan_rng = np.random.default_rng(seed)
         self._pulses = (0, 0)
@@ -137,15 +141,21 @@ class SimDriver(Driver):
                 time_s=self.world.time_s, wheel_speeds=self.measured_wheels(),
                 odometry=self.pose, range_scan=scan,
             )
+        odometry = None
+        if self.world.robot.name in ENCODER_ROBOTS:
+            odometry = self._encoder_odometry()
+        return Sensors(time_s=self.world.time_s, proximity=self.ir.read(),
+                       ground=self.ir.ground(), wheel_speeds=self.measured_wheels(),
+                       odometry=odometry, range_scan=scan)
+
+    def _encoder_odometry(self) -> Pose:
         pulses = tuple(int(math.floor(t / METRES_PER_PULSE)) for t in self.world.wheel_travel_m)
         d_left, d_right = ((p - q) * METRES_PER_PULSE for p, q in zip(pulses, self._pulses,
                                                                         strict=True))
         self._pulses = pulses
         self._odometry = integrate_arc(self._odometry, d_left, d_right,
                                        self.world.robot.wheel_base_m)
-        return Sensors(time_s=self.world.time_s, proximity=self.ir.read(),
-                       wheel_speeds=self.measured_wheels(), odometry=self._odometry,
-                       range_scan=scan)
+        return self._odometry
 
     def _close(self) -> None:
         """Nothing to release: the world is garbage-collected."""
@@ -271,7 +281,8 @@ class SimDriver(Driver):
 
 def open_url(url: DriverURL, *, realtime: bool = False) -> SimDriver:
     """``sim://<scenario>?seed=N&noise=S&robot=R``: a simulated robot in a named scenario
-    (``robot``, if given, must be the scenario's: ``thymio`` or ``khepera``)."""
+    (``robot``, if given: ``thymio`` or ``khepera``, the scenario's robot or one of its
+    :data:`~sim_backend.scenarios.VARIANTS`: a Thymio in the Khepera's IR arenas)."""
     scenario = SCENARIOS.get(url.host)
     if scenario is None:
         raise ConfigError(
@@ -280,9 +291,12 @@ def open_url(url: DriverURL, *, realtime: bool = False) -> SimDriver:
         )
     robot = url.take("robot")
     has = ROBOTS[scenario.robot.name]
+    variants = VARIANTS.get(url.host, {})
     if robot is not None and robot != has:
-        raise ConfigError(f"driver URL {url.text!r}: robot {robot!r}: the {url.host} scenario "
-                          f"simulates a {has}")
+        if robot not in variants:
+            raise ConfigError(f"driver URL {url.text!r}: robot {robot!r}: the {url.host} "
+                              f"scenario simulates a {' or a '.join((has, *variants))}")
+        scenario = variants[robot]
     seed = url.take_int("seed", 0, lo=0)
     noise = url.take_float("noise", 2.0, lo=0.0, hi=50.0)
     url.finish()

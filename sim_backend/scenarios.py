@@ -16,18 +16,24 @@ proximity sensors and no camera:
   across (a 48-sided polygon, sides of 33 mm, within 0.5 mm of the circle) in a 0.6 m square:
   the robot 15 mm from the wall turns about 4 deg per 15 mm move to follow it (starts by the
   wall, on the robot's right: counter-clockwise).
+
+Each Khepera arena also has a Thymio II variant (:data:`VARIANTS`, ``sim://obstacle?robot=thymio``):
+the same arena at the Thymio's scale, every length doubled (the Thymio's 110 mm body is twice the
+Khepera's 55 mm: it passes between the pins as the Khepera does, and starts 30 mm from the wall),
+with its seven proximity and two ground sensors (:mod:`sim_backend.thymio_ir`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from sim_backend.camera import CeilingPatch, PinholeCamera
 from sim_backend.corridor import CORRIDOR_START, corridor_walls
 from sim_backend.rangefinder import RangeFinder
-from sim_backend.robots import KHEPERA2, THYMIO2, RobotSpec
+from sim_backend.robots import KHEPERA2, THYMIO2, THYMIO2_IR, RobotSpec
 from sim_backend.sensors import IRSpec
+from sim_backend.thymio_ir import ThymioIRSpec
 from sim_backend.world import Circle, Wall
 
 
@@ -45,7 +51,8 @@ class Scenario:
         range_finder: the robot's laser scanner, or None (no ``range_scan`` in readings).
         circles: round obstacles inside the arena.
         wall_radius_m: half the thickness of the border and walls, m.
-        ir: the robot's IR ring, or None (Thymio scenarios: none simulated).
+        ir: the robot's IR sensors (the Khepera's ring or the Thymio's), or None (none
+            simulated: the camera and corridor scenarios).
         starts: poses episodes may start from (used by tasks that start by a wall); empty:
             anywhere free.
     """
@@ -60,7 +67,7 @@ class Scenario:
     range_finder: RangeFinder | None = None
     circles: tuple[Circle, ...] = ()
     wall_radius_m: float = 0.02
-    ir: IRSpec | None = None
+    ir: IRSpec | ThymioIRSpec | None = None
     starts: tuple[tuple[float, float, float], ...] = ()
 
 
@@ -157,3 +164,31 @@ SCENARIOS.update({
         walls=_round_room(*_ROUND_ROOM), starts=_CIRCLE_STARTS,
     ),
 })
+
+
+def _scaled(scenario: Scenario, k: float, robot: RobotSpec, ir: ThymioIRSpec) -> Scenario:
+    """``scenario`` with every length times ``k``, for ``robot`` with ``ir``; it starts from its
+    first marked start if it has any (the wall course's ``start`` would press the Thymio's
+    corners into the wall)."""
+    def point(p: tuple[float, float]) -> tuple[float, float]:
+        return (p[0] * k, p[1] * k)
+
+    def pose(p: tuple[float, float, float]) -> tuple[float, float, float]:
+        return (p[0] * k, p[1] * k, p[2])
+
+    return replace(
+        scenario, robot=robot, ir=ir, width_m=scenario.width_m * k,
+        height_m=scenario.height_m * k, start=pose((*scenario.starts, scenario.start)[0]),
+        walls=tuple((point(a), point(b)) for a, b in scenario.walls),
+        circles=tuple((point(c), r * k) for c, r in scenario.circles),
+        wall_radius_m=scenario.wall_radius_m * k, starts=tuple(pose(p) for p in scenario.starts),
+    )
+
+
+THYMIO_SCALE = 2.0
+"""The Thymio variants' lengths over the Khepera arenas' (110 mm over 55 mm bodies)."""
+VARIANTS: dict[str, dict[str, Scenario]] = {
+    name: {"thymio": _scaled(SCENARIOS[name], THYMIO_SCALE, THYMIO2_IR, ThymioIRSpec())}
+    for name in ("obstacle", "constrained", "wall", "circle")
+}
+"""Scenario name -> URL robot name -> the scenario with that robot instead of its default."""

@@ -1,4 +1,4 @@
-"""Simulated IR proximity sensors (the Khepera II's eight).
+"""Simulated IR proximity sensors of the Khepera II (its eight; the Thymio's: thymio_ir.py).
 
 Each sensor sits on the body's edge at ``angle`` (rad, CCW from the robot's forward direction) and
 looks outward along it. It sees the nearest wall or obstacle within its cone: along ``rays`` rays
@@ -51,6 +51,10 @@ class IRSpec:
     baseline: float = 20.0
     noise_std: float = 8.0
 
+    def make(self, world: World, *, seed: int = 0) -> IRRing:
+        """The ring of the robot in ``world``, its noise seeded with ``seed``."""
+        return IRRing(world, self, seed=seed)
+
 
 class IRRing:
     """Reads the IR ring of the robot in ``world``; noise from its own seeded generator."""
@@ -101,3 +105,7 @@ class IRRing:
         v = s.baseline + (FULL_SCALE - s.baseline) * closeness
         v = v + s.noise_std * self.rng.standard_normal(len(v))
         return tuple(float(x) for x in np.clip(np.round(v), 0, FULL_SCALE))
+
+    def ground(self) -> tuple[float, ...]:
+        """The Khepera has no ground sensors: ``()``."""
+        return ()

@@ -1,10 +1,10 @@
 """A pymunk world: a walled arena and one differential-drive robot.
 
-The robot is a dynamic circle pulled by a velocity motor: a kinematic control body moves at the
-velocity the wheel speeds give, and a pivot and a gear joint with bounded force and torque (the
-motors' strength) make the robot follow it (pymunk's top-down-friction recipe). In free space the
-robot drives exactly like its kinematics; against a wall the bounded motor loses and the robot
-stops.
+The robot is a dynamic circle (or its outline's polygon, about the wheel axle) pulled by a
+velocity motor: a kinematic control body moves at the velocity the wheel speeds give, and a pivot
+and a gear joint with bounded force and torque (the motors' strength) make the robot follow it
+(pymunk's top-down-friction recipe). In free space the robot drives exactly like its kinematics;
+against a wall the bounded motor loses and the robot stops.
 
 Obstacles are static circles and wall segments besides the border. Every time the robot's body
 starts touching a wall or an obstacle counts one collision (:attr:`World.collisions`). The wheels'
@@ -86,9 +86,14 @@ class World:
         self.segments = np.array([[*a, *b] for a, b in [*border, *walls]], dtype=float)
         """Every static wall as a row (x0, y0, x1, y1), m (what a range finder sees; it does
         not see ``circles``)."""
-        moment = pymunk.moment_for_circle(robot.mass_kg, 0, robot.radius_m)
-        self.body = pymunk.Body(robot.mass_kg, moment)
-        shape = pymunk.Circle(self.body, robot.radius_m)
+        if robot.outline_m:
+            moment = pymunk.moment_for_poly(robot.mass_kg, robot.outline_m)
+            self.body = pymunk.Body(robot.mass_kg, moment)
+            shape: pymunk.Shape = pymunk.Poly(self.body, robot.outline_m)
+        else:
+            moment = pymunk.moment_for_circle(robot.mass_kg, 0, robot.radius_m)
+            self.body = pymunk.Body(robot.mass_kg, moment)
+            shape = pymunk.Circle(self.body, robot.radius_m)
         shape.friction = 0.0
         shape.collision_type = _ROBOT_TYPE
         shape.filter = ROBOT_FILTER
@@ -108,7 +113,8 @@ class World:
         self.collisions += 1
 
     def is_free(self, x: float, y: float, margin_m: float) -> bool:
-        """The robot at (x, y) would be at least ``margin_m`` from every wall and obstacle."""
+        """The robot at (x, y) would be at least ``margin_m`` from every wall and obstacle,
+        whatever its heading (a robot with an outline: its bounding circle)."""
         r = self.robot.radius_m
         if not (r + margin_m <= x <= self.width_m - r - margin_m
                 and r + margin_m <= y <= self.height_m - r - margin_m):
@@ -129,8 +135,12 @@ class World:
     def place(self, pose: Pose) -> None:
         """Put the robot at ``pose`` at rest (the reset an experimenter does by hand)."""
         x, y, heading = pose
+        c, s = math.cos(heading), math.sin(heading)
         r = self.robot.radius_m
-        if not (r <= x <= self.width_m - r and r <= y <= self.height_m - r):
+        corners = [(x + c * px - s * py, y + s * px + c * py) for px, py in self.robot.outline_m]
+        if not corners:
+            corners = [(x - r, y - r), (x + r, y + r)]
+        if not all(0 <= cx <= self.width_m and 0 <= cy <= self.height_m for cx, cy in corners):
             raise ValueError(f"pose {pose} puts the robot outside the arena")
         self.body.position = (x, y)
         self.body.angle = heading
