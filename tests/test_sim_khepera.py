@@ -31,11 +31,13 @@ def test_khepera_reads_eight_ir_values_in_10_bit_units_and_has_no_camera():
     assert d.commands[-1][1:] == (0.0, 0.0), "close() must stop the motors"
 
 
-def test_robot_option_must_match_the_scenario():
-    with pytest.raises(ConfigError, match="robot 'thymio': the obstacle scenario simulates a "
-                                          "khepera"):
-        open_driver("sim://obstacle?robot=thymio")
+def test_robot_option_must_match_the_scenario_or_one_of_its_variants():
+    with pytest.raises(ConfigError, match="robot 'khepera': the corridor scenario simulates a "
+                                          "thymio"):
+        open_driver("sim://corridor?robot=khepera")
     open_driver("sim://centre?robot=thymio").close()
+    with open_driver("sim://obstacle?robot=thymio") as d:  # tests/test_sim_thymio_ir.py
+        assert len(d.read().proximity) == 7
 
 
 @pytest.mark.parametrize("bearing, sensors", [
