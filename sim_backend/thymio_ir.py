@@ -28,15 +28,16 @@ comparison with the playground: a sensor aimed obliquely at a wall can read less
 range). Gaussian noise of ``noise_std`` (2.87) units is added, then the reading is clipped to
 0..4505 and rounded, as ``prox.horizontal`` reports integers.
 
-The ground sensors (``prox.ground.delta``, 72 mm ahead and 12 mm either side of the axis) see
-the arenas' uniform light floor: ``ground_floor`` (619) plus noise of ``ground_noise_std`` (10)
-units, what Enki's ground sensors read on its default white ground.
+The ground sensors (``prox.ground.delta``, 72 mm ahead and 11.5 mm either side of the axis) see
+the arenas' uniform white floor: ``ground_floor`` units plus noise of ``ground_noise_std`` (10),
+Enki's ground response to a white floor, 60 + 884 / (1 + exp(-9 (1 - 0.44))) = 938, which
+asebaplayground's Thymio reads too (Debian's older python3-enki2 model reads 619 there).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -45,7 +46,7 @@ from sim_backend.world import ROBOT_FILTER, World
 THYMIO_POSITIONS_M = ((0.062, 0.0485), (0.075, 0.0255), (0.0795, 0.0), (0.075, -0.0255),
                       (0.062, -0.0485), (-0.0295, 0.0295), (-0.0295, -0.0295))
 THYMIO_ANGLES_RAD = (0.69813, 0.34906, 0.0, -0.34906, -0.69813, math.pi, math.pi)
-THYMIO_GROUND_M = ((0.072, 0.012), (0.072, -0.012))
+THYMIO_GROUND_M = ((0.072, 0.0115), (0.072, -0.0115))
 
 
 @dataclass(frozen=True)
@@ -74,8 +75,8 @@ class ThymioIRSpec:
     x0_m: float = 0.0003
     c_m2: float = 0.0073
     noise_std: float = 2.87
-    ground_positions_m: tuple[tuple[float, float], ...] = field(default=THYMIO_GROUND_M)
-    ground_floor: float = 619.0
+    ground_positions_m: tuple[tuple[float, float], ...] = THYMIO_GROUND_M
+    ground_floor: float = 938.0
     ground_noise_std: float = 10.0
 
     def response(self, x_m: float) -> float:

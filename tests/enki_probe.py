@@ -1,7 +1,6 @@
 """Enki's Thymio2 IR readings at known distances (run with Debian's python3-enki2)."""
 import json
 import math
-import sys
 
 import pyenki
 
@@ -37,18 +36,4 @@ def reading(kind, d_cm, angle_deg):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "ground":
-        world = pyenki.World(200, 200)
-        world.setRandomSeed(1)
-        robot = pyenki.Thymio2()
-        robot.pos = (100, 100)
-        world.addObject(robot)
-        values = []
-        for _ in range(1000):
-            world.step(0.1)
-            values += list(robot.groundSensorValues)
-        mean = sum(values) / len(values)
-        sd = math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
-        print(json.dumps({"mean": mean, "sd": sd, "min": min(values), "max": max(values)}))
-    else:
-        print(json.dumps([[k, d, a, reading(k, d, a)] for k, d, a in CASES]))
+    print(json.dumps([[k, d, a, reading(k, d, a)] for k, d, a in CASES]))

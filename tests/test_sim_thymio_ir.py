@@ -1,12 +1,14 @@
-"""The simulated Thymio II's IR sensors against Enki's, the public model behind asebaplayground:
-its seven prox.horizontal and two prox.ground.delta readings as the thymio+dbus driver reports
-them, in the Khepera's IR arenas at the Thymio's scale (sim://obstacle?robot=thymio)."""
+"""The simulated Thymio II's IR sensors against Enki's, the public model behind asebaplayground
+(a recorded table, Debian's python3-enki2 live, and the playground's Thymio through the real
+thymio+dbus link): its seven prox.horizontal and two prox.ground.delta readings as that driver
+reports them, in the Khepera's IR arenas at the Thymio's scale (sim://obstacle?robot=thymio)."""
 
 from __future__ import annotations
 
 import json
 import math
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -17,6 +19,7 @@ from sim_backend.robots import THYMIO2_IR
 from sim_backend.scenarios import SCENARIOS, THYMIO_SCALE, VARIANTS
 from sim_backend.thymio_ir import ThymioIR
 from sim_backend.world import World
+from tests.aseba_stack import running_stack
 from tests.components import missing
 
 SYSTEM_PYTHON = "/usr/bin/python3"
@@ -57,7 +60,8 @@ ENKI_TABLE = [
     ("cylinder", 4, 0, [1, 1, 3529, 2, 2, 2, 1]),
     ("cylinder", 8, 0, [2, 1, 1681, 1, 1, 2, 1]),
 ]
-ENKI_GROUND = 618.6  # Enki's prox.ground.delta on its white ground, mean of 2000; sd 9.9
+WHITE_FLOOR = 938.0  # prox.ground.delta on white: Enki's current ground model, the playground's
+PLAYGROUND_SIZE_CM = 110.4  # tests/aseba_stack.py's square arena
 
 
 def simulated(kind: str, d_cm: float, angle_deg: float, seed: int) -> tuple[float, ...]:
@@ -118,10 +122,25 @@ def test_enki_live_gives_the_recorded_table_and_the_simulator_matches_it():
         assert all(abs(a - b) <= 5 for a, b in zip(readings, recorded, strict=True)), (
             f"{where}: Enki now reads {readings}, the table says {recorded}")
         check_against(readings, simulated(kind, d_cm, angle_deg, seed=0), where)
-    ground = json.loads(subprocess.run([SYSTEM_PYTHON, str(PROBE), "ground"],
-                                       capture_output=True, text=True, timeout=120,
-                                       check=True).stdout)
-    assert abs(ground["mean"] - ENKI_GROUND) < 3
+
+
+@pytest.mark.parametrize(("d_cm", "angle_deg"), [(2, 0), (8, 0), (4, 45)])
+def test_asebaplayground_thymio_through_the_real_link_reads_as_the_simulated_one(
+    tmp_path: Path, d_cm: float, angle_deg: float
+):
+    x_cm = PLAYGROUND_SIZE_CM - FRONT_M * 100 - d_cm  # the front arc d_cm from the east wall
+    with running_stack(tmp_path, x=x_cm, y=PLAYGROUND_SIZE_CM / 2,
+                       angle=math.radians(angle_deg)) as stack, open_driver(stack.url()) as robot:
+        deadline = time.monotonic() + 20.0  # the on-robot program fills its array at 10 Hz
+        while max(robot.read().proximity) == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.2)
+        real = robot.read()
+    where = f"playground, wall {d_cm} cm at {angle_deg} deg"
+    check_against([round(v) for v in real.proximity],
+                  simulated("wall", d_cm, angle_deg, seed=0), where)
+    assert len(real.ground) == 2
+    assert abs(sum(real.ground) / 2 - WHITE_FLOOR) < 40, f"{where}: ground {real.ground}"
 
 
 def test_thymio_in_an_ir_arena_reads_like_the_thymio_dbus_driver():
@@ -130,7 +149,7 @@ def test_thymio_in_an_ir_arena_reads_like_the_thymio_dbus_driver():
         assert len(s.proximity) == 7 and len(s.ground) == 2
         assert all(v == int(v) and 0 <= v <= 4505 for v in (*s.proximity, *s.ground))
         assert max(s.proximity) < 50, "nothing within 14 cm of the start: noise only"
-        assert all(abs(g - ENKI_GROUND) < 50 for g in s.ground)
+        assert all(abs(g - WHITE_FLOOR) < 50 for g in s.ground)
         assert s.odometry is None and s.acceleration == () and s.ambient == ()
         assert d.world.robot is THYMIO2_IR
         with pytest.raises(ConfigError, match="no camera"):
