@@ -20,7 +20,12 @@ proximity sensors and no camera:
 Each Khepera arena also has a Thymio II variant (:data:`VARIANTS`, ``sim://obstacle?robot=thymio``):
 the same arena at the Thymio's scale, every length doubled (the Thymio's 110 mm body is twice the
 Khepera's 55 mm: it passes between the pins as the Khepera does, and starts 30 mm from the wall),
-with its seven proximity and two ground sensors (:mod:`sim_backend.thymio_ir`).
+with its seven proximity and two ground sensors (:mod:`sim_backend.thymio_ir`). Round obstacles
+are at least :data:`THYMIO_MIN_POST_M` (35 mm) in radius: Enki's three-ray sensors do not see
+``constrained``'s pins at twice their size (16 mm across) from most bearings even 10 mm away,
+and a 35 mm post is the thinnest they see (over 80 units) from every bearing within 50 deg of
+straight ahead up to 60 mm from the body. ``constrained``'s posts leave 210 mm between them
+and 155 mm to the walls for the 110 mm Thymio.
 """
 
 from __future__ import annotations
@@ -166,10 +171,11 @@ SCENARIOS.update({
 })
 
 
-def _scaled(scenario: Scenario, k: float, robot: RobotSpec, ir: ThymioIRSpec) -> Scenario:
-    """``scenario`` with every length times ``k``, for ``robot`` with ``ir``; it starts from its
-    first marked start if it has any (the wall course's ``start`` would press the Thymio's
-    corners into the wall)."""
+def _scaled(scenario: Scenario, k: float, robot: RobotSpec, ir: ThymioIRSpec,
+            min_post_m: float) -> Scenario:
+    """``scenario`` with every length times ``k`` (round obstacles at least ``min_post_m`` in
+    radius), for ``robot`` with ``ir``; it starts from its first marked start if it has any (the
+    wall course's ``start`` would press the Thymio's corners into the wall)."""
     def point(p: tuple[float, float]) -> tuple[float, float]:
         return (p[0] * k, p[1] * k)
 
@@ -180,15 +186,18 @@ def _scaled(scenario: Scenario, k: float, robot: RobotSpec, ir: ThymioIRSpec) ->
         scenario, robot=robot, ir=ir, width_m=scenario.width_m * k,
         height_m=scenario.height_m * k, start=pose((*scenario.starts, scenario.start)[0]),
         walls=tuple((point(a), point(b)) for a, b in scenario.walls),
-        circles=tuple((point(c), r * k) for c, r in scenario.circles),
+        circles=tuple((point(c), max(r * k, min_post_m)) for c, r in scenario.circles),
         wall_radius_m=scenario.wall_radius_m * k, starts=tuple(pose(p) for p in scenario.starts),
     )
 
 
 THYMIO_SCALE = 2.0
 """The Thymio variants' lengths over the Khepera arenas' (110 mm over 55 mm bodies)."""
+THYMIO_MIN_POST_M = 0.035
+"""The Thymio variants' thinnest round obstacle, radius in m (see the module docstring)."""
 VARIANTS: dict[str, dict[str, Scenario]] = {
-    name: {"thymio": _scaled(SCENARIOS[name], THYMIO_SCALE, THYMIO2_IR, ThymioIRSpec())}
+    name: {"thymio": _scaled(SCENARIOS[name], THYMIO_SCALE, THYMIO2_IR, ThymioIRSpec(),
+                             THYMIO_MIN_POST_M)}
     for name in ("obstacle", "constrained", "wall", "circle")
 }
 """Scenario name -> URL robot name -> the scenario with that robot instead of its default."""

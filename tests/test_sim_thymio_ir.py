@@ -221,3 +221,20 @@ def test_the_default_robot_stays_the_khepera_and_unknown_robots_are_refused():
     with pytest.raises(ConfigError, match=r"robot 'khepera': the centre scenario simulates a "
                                           r"thymio$"):
         open_driver("sim://centre?robot=khepera")
+
+
+def test_every_round_obstacle_of_the_thymio_arenas_is_seen_from_every_front_bearing():
+    """Enki's three rays miss thin posts (a 16 mm pin reads 0 from most bearings): each post must
+    read over 80 units (28 noise sd) from bearings within 50 deg of ahead, 5 to 60 mm away."""
+    posts = {r for v in VARIANTS.values() for _, r in v["thymio"].circles}
+    assert min(posts) >= 0.035
+    for radius in sorted(posts):
+        world = World(THYMIO2_IR, width_m=2.0, height_m=2.0, circles=(((1.0, 1.0), radius),))
+        ir = ThymioIR(world)
+        for gap_mm in (5, 10, 20, 30, 40, 50, 60):
+            for bearing_deg in range(-50, 51):
+                b, reach = math.radians(bearing_deg), FRONT_M + gap_mm / 1000 + radius
+                world.place((1.0 - reach * math.cos(b), 1.0 - reach * math.sin(b), 0.0))
+                seen = max(ir.noiseless())
+                assert seen > 80, (f"a {radius * 1000:g} mm post {gap_mm} mm away at "
+                                   f"{bearing_deg} deg reads {seen:.0f}")
