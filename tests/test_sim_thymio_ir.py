@@ -238,3 +238,15 @@ def test_every_round_obstacle_of_the_thymio_arenas_is_seen_from_every_front_bear
                 seen = max(ir.noiseless())
                 assert seen > 80, (f"a {radius * 1000:g} mm post {gap_mm} mm away at "
                                    f"{bearing_deg} deg reads {seen:.0f}")
+
+
+@pytest.mark.parametrize(("heading", "extent_m"), [(0.0, FRONT_M), (math.pi, BACK_M),
+                                                    (math.pi / 2, 0.055), (-math.pi / 2, 0.055)])
+def test_the_body_reaches_80_mm_ahead_30_behind_and_55_to_each_side_of_the_axle(heading,
+                                                                                 extent_m):
+    """Enki's hull, 110 mm x 110 mm about the axle (the east wall's surface: 1.995 m)."""
+    for gap_m, touching in ((0.001, 0), (-0.001, 1)):
+        world = World(THYMIO2_IR, width_m=2.0, height_m=2.0, wall_radius_m=0.005)
+        world.place((2.0 - 0.005 - extent_m - gap_m, 1.0, heading))
+        world.step(2)
+        assert world.collisions == touching, (heading, gap_m)
