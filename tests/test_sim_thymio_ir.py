@@ -103,6 +103,7 @@ def test_response_falls_from_full_scale_at_contact_to_nothing_beyond_14_cm():
     assert max(front[7:]) <= 15, "beyond the 14 cm range only noise is left"
 
 
+@pytest.mark.x86_ci  # Enki's numbers do not depend on the architecture; its package is x86 CI's
 def test_enki_live_gives_the_recorded_table_and_the_simulator_matches_it():
     try:
         found = subprocess.run([SYSTEM_PYTHON, "-c", "import pyenki"], capture_output=True,
