@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from robotctl.common.atomic_files import atomic_write
 from robotctl.learners.base import Policy
 from robotctl.loop.controller import STAGES
 from robotctl.profiling.profiler import PHASES, ProfileResult
@@ -21,6 +22,12 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _save(fig, path: Path, *, dpi: int) -> None:
+    """Write ``fig`` as a PNG to ``path`` through a new temporary file in the same folder,
+    renamed over ``path``: a symlink planted at ``path`` is replaced, its target never written."""
+    atomic_write(Path(path), lambda f: fig.savefig(f, format="png", dpi=dpi))
 
 
 def _or_nan(value: float | None) -> float:
@@ -79,7 +86,7 @@ def learning_curve(summaries: Mapping[str, dict], path: Path, *, title: str = ""
     bottom.set_ylim(0, 1)
     bottom.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _save(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -107,7 +114,7 @@ def value_surface(
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(title or f"Q at state ({', '.join(f'{x:.2f}' for x in state)})")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _save(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -133,7 +140,7 @@ def error_curves(results: Mapping[str, dict], path: Path, *, title: str = "") ->
     ax.legend()
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _save(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -159,7 +166,7 @@ def goal_curves(results: dict, path: Path, *, title: str = "") -> None:
     ax.legend(fontsize=8)
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    _save(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -189,7 +196,7 @@ def upa_trajectories(trajectories: Mapping[str, dict], path: Path, *, title: str
     if title:
         top.set_title(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _save(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -221,7 +228,7 @@ def arm_curves(result: dict, path: Path, *, title: str = "") -> None:
     if title:
         axes[0].set_title(title)
     fig.subplots_adjust(left=0.14, right=0.97, top=0.95, bottom=0.07, hspace=0.12)
-    fig.savefig(path, dpi=100)  # fixed margins: tight_layout would double the drawing time
+    _save(fig, path, dpi=100)  # fixed margins: tight_layout would double the drawing time
     plt.close(fig)
 
 
@@ -268,7 +275,7 @@ def profile_histograms(result: ProfileResult, path: Path, *, title: str = "") ->
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    _save(fig, path, dpi=100)
     plt.close(fig)
 
 
@@ -290,7 +297,7 @@ def median_curves(curves: Mapping[str, list[list[float]]], path: Path, *, thresh
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    _save(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -309,5 +316,5 @@ def soak_curves(samples: list[dict], path: Path) -> None:
     axes[-1].set_xlabel("minutes")
     axes[0].set_title("robotctl run on the simulator, realtime")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    _save(fig, path, dpi=100)
     plt.close(fig)

@@ -374,7 +374,12 @@ def test_force_removes_only_the_runs_files(tmp_path):
     (path / "photos").mkdir()
     (path / "photos" / "robot.png").write_bytes(b"mine")
     (path / "dir.png").mkdir()  # a folder, even if it looks like a plot
-    with RunDirectory(path, force=True):
+    everything = sorted(p.name for p in path.iterdir())
+    with RunDirectory(path, force=True) as directory:
+        # the constructor only checks and locks: --force deletes in clear(), once the run's
+        # driver, task and learner have been made
+        assert sorted(p.name for p in path.iterdir()) == sorted([".lock", *everything])
+        directory.clear()
         left = sorted(p.name for p in path.iterdir())
     assert left == [".lock", "dir.png", "notes.txt", "photos"]
     assert (path / "photos" / "robot.png").read_bytes() == b"mine"

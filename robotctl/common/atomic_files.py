@@ -26,13 +26,15 @@ _HEADER = "__header__"
 def atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> None:
     """Create or replace ``path`` with what ``write`` writes to a binary file, atomically.
 
-    The temporary file is created with mode 0o666 less the umask, like any new file.
+    The temporary file is created with mode 0o666 less the umask, like any new file, under a
+    new random name (``O_EXCL | O_NOFOLLOW``), and renamed over ``path``: a symlink planted at
+    ``path`` is replaced by the file, its target is never opened.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     try:
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o666)
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()

@@ -7,9 +7,14 @@ turns a validated :class:`~robotctl.runs.config.RunConfig` into the same objects
 :class:`~robotctl.loop.controller.Controller`, and, given a run directory, the run store.
 
 The :class:`~robotctl.runs.run.Run` records as it goes (see there). A run killed at any moment
-leaves a consistent directory; ``resume=True`` continues it from its checkpoint: the unfinished episode is dropped
-from the store and run again, so with the lockstep clock the finished run equals an
-uninterrupted one. An interrupted run keeps the checkpoint of its last finished episode.
+leaves a consistent directory; ``resume=True`` continues it from its checkpoint: the unfinished
+episode is dropped from the store and run again, so with the lockstep clock the finished run
+equals an uninterrupted one. An interrupted run keeps the checkpoint of its last finished episode.
+
+The store is never cut to match a checkpoint that is missing or older than the checkpoint
+period explains: such a resume is refused (``CheckpointError``), ``run.db`` untouched. Nothing in
+the run directory changes (no ``--force`` deletion, no new ``run.db``, no truncation) until the
+driver, camera, classifier, task, learner and explorer have all been made.
 """
 
 from __future__ import annotations
@@ -17,34 +22,27 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import math
-import os
-import platform
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 
 from drivers.base import Camera, open_driver
-from robotctl.common import seeding
-from robotctl.common.atomic_files import read_extra, write_json
 from drivers.clock import RealClock
-from robotctl.runs.config import RunConfig, from_mapping
-from robotctl.loop.env import PromptResetter, Resetter, RobotEnv, SimResetter
-from robotctl.errors import CheckpointError, ConfigError, DriverError
-from robotctl.loop.explore import ExploreConfig, make_explorer
-from robotctl.learners import Learner, load_checkpoint, make_learner
-from robotctl.loop.learner_thread import LearnerThread
+from robotctl.common import seeding
+from robotctl.common.atomic_files import read_extra
+from robotctl.errors import CheckpointError, ConfigError
+from robotctl.learners import load_checkpoint, make_learner
 from robotctl.loop.controller import Controller, EpisodeResult, StepRecord
+from robotctl.loop.env import PromptResetter, Resetter, RobotEnv, SimResetter
+from robotctl.loop.explore import ExploreConfig, make_explorer
+from robotctl.loop.learner_thread import LearnerThread
 from robotctl.loop.reflexes import Reflexes
-from robotctl.runs.dynamic_upa import DynamicUPA
-from robotctl.tasks import RF_TASKS
 from robotctl.runs.checkpoints import latest_checkpoint
-from robotctl.runs.run import SUMMARY, Run, versions
+from robotctl.runs.config import RunConfig, from_mapping
 from robotctl.runs.directory import RunDirectory
+from robotctl.runs.dynamic_upa import DynamicUPA
+from robotctl.runs.run import SUMMARY, Run, versions
 from robotctl.runs.store import RunStore
-from robotctl.tasks import CentreTask, CorridorTask, ObstacleTask, Task, WallTask
+from robotctl.tasks import RF_TASKS, CentreTask, CorridorTask, ObstacleTask, Task, WallTask
 from robotctl.tasks.steering import SteeringTask
 from robotctl.vision import ColourClassifier
 
@@ -182,8 +180,10 @@ def build(
         directory = store = evaluated = None
         results: list[EpisodeResult] = []
         previous: dict[str, float] = {}
-        checkpoint = None
+        checkpoint, done = None, 0
         if out is not None:
+            # checks and the lock only: nothing in the directory is deleted or created (but
+            # the lock) until everything below has succeeded
             directory = stack.enter_context(RunDirectory(Path(out), resume=resume, force=force))
             if resume:
                 store = stack.enter_context(RunStore.open(directory.db_path))
@@ -196,21 +196,8 @@ def build(
                     raise ConfigError(f"{directory.path}: cannot resume with another configuration:"
                                       f" {_first_difference(before, now)}")
                 checkpoint, done = latest_checkpoint(directory.path)
-                store.truncate(done)
-                results = [EpisodeResult.from_json(row) for row in store.episodes()]
-                if len(results) != done:
-                    raise CheckpointError(f"{checkpoint}: holds {done} episodes, the store "
-                                          f"{len(results)}: the run directory is inconsistent")
-                counts = store.counts()
-                previous = {"offered": counts["experiences"], "learned": counts["learned"],
-                            "wall_s": _previous_wall(directory.path / SUMMARY)}
-                if done == spec.episodes:
-                    evaluated = _previous_evaluation(directory.path / SUMMARY,
-                                                     spec.eval_episodes)
-            else:
-                store = stack.enter_context(RunStore.create(
-                    directory.db_path, config=config.to_json(), seed=spec.seed,
-                    versions=versions()))
+                _check_resumable(store, directory.path, checkpoint, done,
+                                 config.daemon.checkpoint_every)
         env = stack.enter_context(build_env(config, resetter=resetter, source=source))
         task = env.task
         if checkpoint is not None:
@@ -226,7 +213,6 @@ def build(
         # The random baseline acts uniformly at random by itself: nothing to explore on top.
         explore = ExploreConfig(mode="none") if spec.learner == "random" else config.explore
         thread = LearnerThread(learner, lockstep=spec.clock == "lockstep")
-        hooks = [_recorder(store, env)] if store is not None else []
         dynamic = None
         if config.upa.dynamic:
             if not isinstance(task, SteeringTask):
@@ -236,15 +222,54 @@ def build(
                                  components=task.state_dim)
             if checkpoint is not None:
                 dynamic.restore(read_extra(checkpoint).get("dynamic_upa"), str(checkpoint))
+        explorer = make_explorer(explore, learner=spec.learner, task=task)
+        reflexes = _reflexes(config, task)
+        # Everything that can fail before the first step has succeeded: only now is the
+        # directory changed (the unfinished episode dropped, or the old run replaced).
+        if directory is not None and store is not None:
+            store.truncate(done)
+            results = [EpisodeResult.from_json(row) for row in store.episodes()]
+            if len(results) != done:
+                raise CheckpointError(f"{checkpoint}: holds {done} episodes, the store "
+                                      f"{len(results)}: the run directory is inconsistent")
+            counts = store.counts()
+            previous = {"offered": counts["experiences"], "learned": counts["learned"],
+                        "wall_s": _previous_wall(directory.path / SUMMARY)}
+            if done == spec.episodes:
+                evaluated = _previous_evaluation(directory.path / SUMMARY, spec.eval_episodes)
+        elif directory is not None:
+            directory.clear()
+            store = stack.enter_context(RunStore.create(
+                directory.db_path, config=config.to_json(), seed=spec.seed,
+                versions=versions()))
+        hooks: list = [_recorder(store, env)] if store is not None else []
+        if dynamic is not None:
             hooks.append(dynamic)
-        controller = Controller(env=env, learner=thread,
-                                explorer=make_explorer(explore, learner=spec.learner,
-                                                       task=task),
-                                seed=spec.seed, hooks=hooks,
-                                reflexes=_reflexes(config, task))
+        controller = Controller(env=env, learner=thread, explorer=explorer, seed=spec.seed,
+                                hooks=hooks, reflexes=reflexes)
         return Run(config, env, learner, thread, controller, directory, store, results=results,
                    previous=previous, evaluated=evaluated, dynamic=dynamic,
                    _stack=stack.pop_all())
+
+
+def _check_resumable(store: RunStore, path: Path, checkpoint: Path | None, done: int,
+                     every: int) -> None:
+    """Refuse a resume that would delete finished episodes from ``run.db`` to match the
+    checkpoint: none at all, or one older than the checkpoint period can explain (a kill
+    between an episode's commit and its checkpoint leaves up to ``every`` episodes unlearned)."""
+    counts = store.counts()
+    episodes, experiences = counts["episodes"], counts["experiences"]
+    if checkpoint is None and episodes > 0:
+        what = "no checkpoint"
+    elif checkpoint is not None and episodes > done + every:
+        what = f"its newest checkpoint ({checkpoint.name}) has learned only {done}"
+    else:
+        return
+    raise CheckpointError(
+        f"{path}: run.db holds {episodes} episode{'' if episodes == 1 else 's'} and "
+        f"{experiences} experience{'' if experiences == 1 else 's'} but {what}; resuming would "
+        f"delete them, so nothing was changed: restore checkpoint.npz, or copy run.db away and "
+        f"start over with --force (deletes run.db, summary.json, the checkpoints and plots)")
 
 
 def _reflexes(config: RunConfig, task: Task) -> Reflexes | None:

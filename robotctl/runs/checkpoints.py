@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import os
+import secrets
 from pathlib import Path
 
 from robotctl.common.atomic_files import read_extra
@@ -25,11 +26,16 @@ def keep_previous(directory: Path) -> Path:
     instant ``checkpoint.npz`` exists and is complete (the new one replaces it atomically).
     """
     path, previous = Path(directory) / CHECKPOINT, Path(directory) / PREVIOUS_CHECKPOINT
-    if path.exists():
-        link = previous.with_name(f".{previous.name}.{os.getpid()}.link")
-        link.unlink(missing_ok=True)
-        os.link(path, link)
-        os.replace(link, previous)
+    if os.path.lexists(path):
+        # a new random name (os.link refuses an existing one) and the link itself, never what
+        # a planted symlink points to: nothing outside the directory is linked in or written
+        link = previous.with_name(f".{previous.name}.{os.getpid()}.{secrets.token_hex(4)}.link")
+        os.link(path, link, follow_symlinks=False)
+        try:
+            os.replace(link, previous)
+        except BaseException:
+            link.unlink(missing_ok=True)
+            raise
     return path
 
 

@@ -28,14 +28,14 @@ from pathlib import Path
 from typing import Any
 
 from robotctl.common.checks import finite, require
-from robotctl.loop.env import LoopConfig
 from robotctl.errors import ConfigError
-from robotctl.loop.explore import ExploreConfig
 from robotctl.learners import LEARNERS
 from robotctl.learners.rbf import RBFConfig
 from robotctl.learners.table import RasterConfig
 from robotctl.learners.tabular import TabularConfig
 from robotctl.learners.wirefit import WireFitConfig
+from robotctl.loop.env import LoopConfig
+from robotctl.loop.explore import ExploreConfig
 from robotctl.reward.tuning import UPAConfig
 from robotctl.tasks import TASKS
 from robotctl.tasks.centre import CentreConfig

@@ -1,6 +1,12 @@
 """A run directory ``DIR``: ``run.db`` (:mod:`robotctl.runs.store`), ``summary.json``,
 ``checkpoint.npz``, ``timing.json`` and plots. :class:`RunDirectory` checks it before a run starts
-and keeps one writer at a time (an ``flock`` on ``DIR/.lock``)."""
+and keeps one writer at a time (an ``flock`` on ``DIR/.lock``).
+
+Nothing in ``DIR`` is opened through a symlink someone could plant there: the lock is opened
+with ``O_NOFOLLOW`` (a symlinked ``.lock`` is refused), a ``run.db``, ``run.db-wal`` or
+``run.db-shm`` that is a symlink is refused (SQLite would follow it), and every other file is
+written to a new temporary name and renamed over its own
+(:func:`robotctl.common.atomic_files.atomic_write`)."""
 
 from __future__ import annotations
 
@@ -11,12 +17,13 @@ import json
 import logging
 import os
 import sqlite3
+import stat
 import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
 
 from robotctl.errors import ConfigError
-from robotctl.runs.store import connect
+from robotctl.runs.store import connect, refuse_symlinks
 
 log = logging.getLogger(__name__)
 
@@ -32,12 +39,16 @@ class RunDirectory:
 
     Every check happens in the constructor, before any work starts; each failure is a one-line
     :class:`ConfigError` naming the path. The lock on ``DIR/.lock`` is held until :meth:`close`
-    (or the death of the process).
+    (or the death of the process). The constructor deletes nothing: ``force`` takes effect in
+    :meth:`clear`, which the caller calls once everything else that could fail has succeeded.
+    A ``run.db`` with no episode and no experience (a run that failed before its first step)
+    is not a run: it is replaced without ``force``.
 
     Args:
         path: the directory; missing parents are created.
         resume: continue the run in it (``run.db`` must exist).
-        force: delete the previous run's files (never unknown files or sub-folders).
+        force: delete the previous run's files in :meth:`clear` (never unknown files or
+            sub-folders).
     """
 
     def __init__(self, path: Path, *, resume: bool = False, force: bool = False) -> None:
@@ -45,6 +56,7 @@ class RunDirectory:
         self.resume = resume
         self.db_path = self.path / "run.db"
         self._lock_fd: int | None = None
+        self._doomed = False
         if resume and force:
             raise ConfigError(f"{self.path}: --resume and --force exclude each other; pick one")
         if self.path.exists() and not self.path.is_dir():
@@ -62,16 +74,28 @@ class RunDirectory:
         self._check_writable()
         self._lock()
         try:
-            if not resume and any((self.path / name).exists() for name in _RUN_MARKERS):
-                if not force:
+            refuse_symlinks(self.db_path)
+            if not resume and any(os.path.lexists(self.path / n) for n in _RUN_MARKERS):
+                if not force and not _empty_run(self.path):
                     raise ConfigError(
                         f"{self.path} holds a run ({_describe_run(self.path)}); "
                         "use --resume to continue it or --force to replace it"
                     )
-                self._remove_run_files()
+                self._doomed = True
         except BaseException:
             self.close()
             raise
+
+    def clear(self) -> None:
+        """Delete the previous run's files when the constructor found them replaceable (with
+        ``force``, or an empty run); a no-op otherwise. Call it last, just before the new store
+        is created, so that a run refused for any other reason leaves the old one intact."""
+        if self.closed:
+            raise ConfigError(f"{self.path}: run directory is closed")
+        if self._doomed:
+            self._remove_run_files()
+            self._doomed = False
+
 
     def _check_writable(self) -> None:
         hint = "choose another --out or fix its permissions"
@@ -87,10 +111,17 @@ class RunDirectory:
 
     def _lock(self) -> None:
         lock_path = self.path / ".lock"
+        flags = os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
         try:
-            fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)  # the umask decides
+            fd = os.open(lock_path, flags, 0o666)  # the umask decides
         except OSError as e:
+            if e.errno == errno.ELOOP:
+                raise ConfigError(f"{lock_path} is a symbolic link; robotctl never writes "
+                                  "through one: remove it") from None
             raise ConfigError(f"cannot open {lock_path}: {e.strerror}; fix its permissions") from e
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise ConfigError(f"{lock_path} is not a regular file; remove it")
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as e:
@@ -141,6 +172,21 @@ class RunDirectory:
     def __repr__(self) -> str:
         state = "closed" if self.closed else "locked"
         return f"RunDirectory({str(self.path)!r}, resume={self.resume}, {state})"
+
+
+def _empty_run(path: Path) -> bool:
+    """True if ``path`` holds only a ``run.db`` with no episode and no experience (and no
+    summary or checkpoint): a run that failed before its first step, nothing to keep."""
+    if any(os.path.lexists(path / n) for n in _RUN_MARKERS if n != "run.db"):
+        return False
+    try:
+        with contextlib.closing(connect(path / "run.db", readonly=True)) as conn:
+            (rows,) = conn.execute(
+                "SELECT (SELECT count(*) FROM episodes) + (SELECT count(*) FROM experiences)"
+            ).fetchone()
+    except sqlite3.Error:
+        return False  # unreadable: not ours to judge, so not replaced without --force
+    return rows == 0
 
 
 def _describe_run(path: Path) -> str:

@@ -16,9 +16,8 @@ import dataclasses
 
 from robotctl.errors import CheckpointError
 from robotctl.loop.controller import StepRecord
-from robotctl.reward.tuning import make_upa
 from robotctl.reward.expression import RewardFunction
-from robotctl.reward.tuning import UPAConfig
+from robotctl.reward.tuning import UPAConfig, make_upa
 
 
 class DynamicUPA:

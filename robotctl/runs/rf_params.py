@@ -12,8 +12,8 @@ import json
 import math
 from pathlib import Path
 
-from robotctl.runs.config import RunConfig
 from robotctl.errors import ConfigError
+from robotctl.runs.config import RunConfig
 
 RF_TASKS = ("obstacle", "wall")
 """Tasks whose reward is an RF expression (the centre task's is minus a distance: no RF)."""
