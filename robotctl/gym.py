@@ -15,9 +15,12 @@ this module registers ``robotctl/<Task>-v0`` for every task, e.g.::
 
 Spaces: observations ``Box(low, high, (task.state_dim,), float32)`` with the task's
 ``state_bounds``; actions ``Box(-1, 1, (task.action_dim,), float32)``, normalised wheel
-commands. ``reset(seed=S)`` restarts the episode count of seed ``S``, so every learner given one
-seed meets the same sequence of starts; ``reset()`` goes on to the next episode. The env ends
-episodes itself (``truncated`` at the task's step limit). ``info`` is the env's without its
+commands. ``step`` refuses (``ValueError``) an action of another shape, NaN, infinite or outside
+``[-1, 1]``, and raises ``gymnasium.error.ResetNeeded`` before the first ``reset`` and once an
+episode has ended (``terminated`` or ``truncated``), until ``reset``: the robot never drives on
+a finished episode. ``reset(seed=S)`` restarts the episode count of seed ``S``, so every learner
+given one seed meets the same sequence of starts; ``reset()`` goes on to the next episode. The
+env ends episodes itself (``truncated`` at the task's step limit). ``info`` is the env's without its
 clock readings (``timings``, ``sensed_at``, ``time_s``), so that a seed replays exactly, and with
 its ``episode`` index as ``episode_index``: Gymnasium's wrappers and SB3 keep ``episode`` for
 their episode statistics.
@@ -37,6 +40,7 @@ try:
 except ImportError as e:  # the optional extra
     raise ImportError("robotctl.gym needs the 'gym' extra: pip install -e '.[gym]'") from e
 
+from robotctl.errors import ConfigError
 from robotctl.runs.build import build
 from robotctl.runs.config import RunConfig, load_config
 from robotctl.tasks import TASKS
@@ -81,19 +85,39 @@ class RobotctlEnv(gymnasium.Env):
         self.observation_space = spaces.Box(low, high, (t.state_dim,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (t.action_dim,), np.float32)
         self.render_mode = None
+        self._ended = True  # no episode yet: step() needs reset() first
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         state, info = self.env.reset(seed=seed, options=options)
+        self._ended = False
         return state.astype(np.float32), _gym_info(info)
 
     def step(
         self, action: np.ndarray
     ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        state, reward, terminated, truncated, info = self.env.step(np.asarray(action, float))
+        if self._ended:
+            raise gymnasium.error.ResetNeeded(
+                "step() with no episode running (before reset(), or after it terminated or "
+                "was truncated): call reset() first")
+        state, reward, terminated, truncated, info = self.env.step(self._checked(action))
+        self._ended = bool(terminated or truncated)
         return state.astype(np.float32), float(reward), terminated, truncated, _gym_info(info)
+
+    def _checked(self, action: Any) -> np.ndarray:
+        """``action`` as a float64 array, or ConfigError (a ValueError) if it is not a finite
+        array of the action space's shape within ``[-1, 1]``."""
+        shape = self.action_space.shape
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.shape != shape or not np.all(np.isfinite(a)) or np.any(np.abs(a) > 1):
+            raise ConfigError(f"action: expected a finite array of shape {shape} within "
+                              f"[-1, 1], got {action!r}")
+        return a
 
     def close(self) -> None:
         """Stop the robot and release the driver and camera."""

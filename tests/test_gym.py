@@ -76,3 +76,43 @@ def test_without_gymnasium_the_import_names_the_extra():
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode != 0
     assert "robotctl.gym needs the 'gym' extra: pip install -e '.[gym]'" in p.stderr
+
+
+@pytest.mark.parametrize("action", [
+    [0.5], [0.5, 0.5, 0.5], [[0.5, 0.5]], [np.nan, 0.0], [0.0, np.inf], [-np.inf, 0.0],
+    [1.5, 0.0], "ab", None,
+])
+def test_an_action_outside_the_space_is_refused_and_the_robot_not_driven(action):
+    env = robotctl.gym.RobotctlEnv(seed=0)
+    try:
+        env.reset(seed=0)
+        steps = env.env.steps
+        with pytest.raises(ValueError, match=r"action: expected a finite array of shape \(2,\)"):
+            env.step(action)
+        assert env.env.steps == steps  # nothing carried out, nothing rewarded
+        env.step(np.zeros(2, np.float32))  # the episode goes on with a good one
+    finally:
+        env.close()
+
+
+def test_step_after_the_end_of_an_episode_raises_until_reset():
+    config = RunConfig()
+    config = dataclasses.replace(config, centre=dataclasses.replace(config.centre,
+                                                                    steps_per_episode=2))
+    env = robotctl.gym.RobotctlEnv(seed=0, config=config)
+    try:
+        with pytest.raises(gymnasium.error.ResetNeeded):
+            env.step(np.zeros(2, np.float32))  # before the first reset
+        env.reset(seed=0)
+        ended = False
+        while not ended:
+            _, _, terminated, truncated, _ = env.step(np.zeros(2, np.float32))
+            ended = terminated or truncated
+        steps = env.env.steps
+        with pytest.raises(gymnasium.error.ResetNeeded, match="reset"):
+            env.step(np.zeros(2, np.float32))
+        assert env.env.steps == steps  # the robot was not driven again
+        env.reset()
+        env.step(np.zeros(2, np.float32))
+    finally:
+        env.close()
