@@ -60,8 +60,12 @@ def test_drive_holds_the_command_for_the_time_asked_then_stops(
     [(["--left", "1.5", "--right", "0"], "--left wheel speed must be in [-1, 1]"),
      (["--left", "0", "--right", "-1.01"], "--right wheel speed must be in [-1, 1]"),
      (["--left", "nan", "--right", "0"], "--left wheel speed"),
-     (["--left", "0.2", "--right", "0.2", "--seconds", "-1"], "--seconds must be a positive"),
-     (["--left", "0.2", "--right", "0.2", "--seconds", "inf"], "--seconds must be a positive")],
+     (["--left", "0.2", "--right", "0.2", "--seconds", "-1"],
+      "--seconds: expected a duration in (0, 3600] s, got -1.0"),
+     (["--left", "0.2", "--right", "0.2", "--seconds", "inf"], "--seconds: expected a duration"),
+     (["--left", "0.2", "--right", "0.2", "--seconds", "1e300"],
+      "--seconds: expected a duration in (0, 3600] s, got 1e+300"),
+     (["--left", "0.2", "--right", "0.2", "--seconds", "3601"], "got 3601.0")],
 )
 def test_drive_rejects_bad_values_in_one_line_and_never_moves_the_robot(
     emu: KheperaEmulator, capsys: pytest.CaptureFixture[str], args: list[str], complaint: str
@@ -183,9 +187,11 @@ def test_sensors_prints_readable_lines(
 
 
 @pytest.mark.parametrize(("args", "complaint"),
-                         [(["--rate", "0"], "--rate must be in"),
-                          (["--rate", "5000"], "--rate must be in"),
-                          (["--seconds", "0"], "--seconds must be a positive")])
+                         [(["--rate", "0"], "--rate: expected reads per second in (0, 1000]"),
+                          (["--rate", "5000"], "--rate: expected reads per second"),
+                          (["--seconds", "0"], "--seconds: expected a duration in (0, 86400] s"),
+                          (["--seconds", "1e300"], "got 1e+300"),
+                          (["--seconds", "nan"], "got nan")])
 def test_sensors_rejects_bad_values_in_one_line(
     emu: KheperaEmulator, capsys: pytest.CaptureFixture[str], args: list[str], complaint: str
 ) -> None:

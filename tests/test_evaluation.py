@@ -82,12 +82,14 @@ def test_a_resume_runs_a_missing_evaluation_and_keeps_a_finished_one(tmp_path):
 def test_a_bad_eval_episodes_is_a_one_line_error(tmp_path, capsys):
     assert main(["sim", "--eval-episodes", "-1", "--out", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err.strip()
-    assert err == "robotctl sim: error: --eval-episodes: expected an integer >= 0, got -1"
+    assert err == ("robotctl sim: error: --eval-episodes: expected an integer in [0, 1000000], "
+                   "got -1")
     assert not (tmp_path / "o" / "summary.json").exists()
 
 
 def test_eval_episodes_in_config_is_checked():
-    with pytest.raises(ConfigError, match=r"run\.eval_episodes: expected an integer >= 0"):
+    with pytest.raises(ConfigError,
+                       match=r"run\.eval_episodes: expected an integer in \[0, 1000000\]"):
         from_mapping(RunConfig, {"run": {"eval_episodes": -2}}, "f.toml")
 
 

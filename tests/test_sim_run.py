@@ -126,8 +126,8 @@ def test_values_that_make_no_sense_name_the_file_and_key_once(tmp_path, capsys, 
 
 
 @pytest.mark.parametrize("args, match", [
-    (["--seed", "-1"], "--seed: expected an integer >= 0, got -1"),
-    (["--episodes", "0"], "--episodes: expected an integer >= 1, got 0"),
+    (["--seed", "-1"], "--seed: expected an integer in [0, 2**63 - 1], got -1"),
+    (["--episodes", "0"], "--episodes: expected an integer in [1, 1000000], got 0"),
 ])
 def test_bad_flags_are_one_line_errors(tmp_path, capsys, args, match):
     assert main(["sim", "--out", str(tmp_path / "x"), *args]) == 1

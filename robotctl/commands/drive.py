@@ -6,6 +6,7 @@ import argparse
 import math
 
 from drivers.base import check_wheel, clock_for, open_driver
+from robotctl.common.checks import MAX_DURATION_S, require, within
 from robotctl.errors import ConfigError
 
 HELP = "drive the wheels at fixed normalised speeds for a few seconds, then stop"
@@ -19,7 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="robot link, e.g. khepera+serial:///dev/ttyUSB0?baud=38400 or sim://centre")
     p.add_argument("--left", type=float, required=True, help="left wheel speed in [-1, 1]")
     p.add_argument("--right", type=float, required=True, help="right wheel speed in [-1, 1]")
-    p.add_argument("--seconds", type=float, required=True, help="how long to hold the command, s")
+    p.add_argument("--seconds", type=float, required=True,
+                   help=f"how long to hold the command, s, in (0, {MAX_DURATION_S:g}]")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -28,8 +30,8 @@ def run(args: argparse.Namespace) -> int:
         left, right = check_wheel("--left", args.left), check_wheel("--right", args.right)
     except ValueError as e:
         raise ConfigError(str(e)) from None
-    if not math.isfinite(args.seconds) or args.seconds <= 0:
-        raise ConfigError(f"--seconds must be a positive number of seconds, got {args.seconds}")
+    require("--seconds", args.seconds, within(args.seconds, 0, MAX_DURATION_S)
+            and args.seconds > 0, f"a duration in (0, {MAX_DURATION_S:g}] s")
     # resends planned up front, each slept to its own deadline: the loop ends after a fixed count
     # whatever the clock's resolution, and late wake-ups on a real clock do not add up
     resends = max(1, math.ceil(args.seconds / RESEND_S - 1e-9))

@@ -10,7 +10,9 @@ import os
 import sys
 
 from drivers.base import Sensors, clock_for, open_driver
-from robotctl.errors import ConfigError
+from robotctl.common.checks import require, within
+
+MAX_WATCH_S = 86400.0  # --seconds: a day of readings at most
 
 HELP = "print sensor readings, one line per read, until --seconds have passed or Ctrl-C"
 EXAMPLE = "robotctl sensors --driver 'khepera+serial:///dev/ttyUSB0?baud=38400' --json --rate 5"
@@ -20,7 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--driver", required=True, metavar="URL",
                    help="robot link, e.g. khepera+serial:///dev/ttyUSB0?baud=38400 or sim://centre")
     p.add_argument("--seconds", type=float, default=None,
-                   help="stop after this many seconds (default: run until Ctrl-C)")
+                   help="stop after this many seconds, in (0, 86400] (default: run until "
+                   "Ctrl-C)")
     p.add_argument("--json", action="store_true", help="one JSON object per line")
     p.add_argument("--rate", type=float, default=10.0, metavar="HZ",
                    help="reads per second, at most (default 10)")
@@ -43,10 +46,11 @@ def format_sensors(s: Sensors) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not math.isfinite(args.rate) or not 0 < args.rate <= 1000:
-        raise ConfigError(f"--rate must be in (0, 1000] reads per second, got {args.rate}")
-    if args.seconds is not None and (not math.isfinite(args.seconds) or args.seconds <= 0):
-        raise ConfigError(f"--seconds must be a positive number of seconds, got {args.seconds}")
+    require("--rate", args.rate, within(args.rate, 0, 1000) and args.rate > 0,
+            "reads per second in (0, 1000]")
+    require("--seconds", args.seconds, args.seconds is None or (
+        within(args.seconds, 0, MAX_WATCH_S) and args.seconds > 0),
+        f"a duration in (0, {MAX_WATCH_S:g}] s")
     with open_driver(args.driver) as driver:  # close() stops the motors on every way out
         clock = clock_for(driver)
         # read number `slot` is due at start + slot / rate: one division per slot, not a running

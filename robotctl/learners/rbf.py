@@ -40,7 +40,11 @@ from pathlib import Path
 import numpy as np
 
 from robotctl.common.atomic_files import save_npz
-from robotctl.common.checks import finite, require
+from robotctl.common.checks import (
+    count,
+    finite,
+    require,
+)
 from robotctl.common.seeding import generator
 from robotctl.errors import CheckpointError
 from robotctl.learners.base import Experience, Learner, check_dims
@@ -64,7 +68,8 @@ class RBFConfig:
     gamma: float = 0.5
     """Discount factor, in [0, 1]."""
     max_units: int = 5000
-    """Units the network may grow to, >= 1 (past it the nearest unit is updated anyway)."""
+    """Units the network may grow to, in [1, 10^5] (past it the nearest unit is updated
+    anyway)."""
     reflexes: bool = False
     """Drive with the seed's two learning reflexes (:mod:`robotctl.loop.reflexes`; steering tasks
     only, training episodes only). Off by default: here they raised the collisions in
@@ -82,7 +87,8 @@ class RBFConfig:
         require("sigma", self.sigma, finite(self.sigma) and self.sigma > 0, "a number > 0")
         require("accept", self.accept, 0 < self.accept < 1, "in (0, 1)")
         require("gamma", self.gamma, 0 <= self.gamma <= 1, "in [0, 1]")
-        require("max_units", self.max_units, self.max_units >= 1, "an integer >= 1")
+        require("max_units", self.max_units, count(self.max_units, 1, 10**5),
+                "an integer in [1, 100000]")
         require("no_signal", self.no_signal, 0 <= self.no_signal < 1, "in [0, 1)")
         require("bump", self.bump, self.no_signal < self.bump <= 1, "in (no_signal, 1]")
 

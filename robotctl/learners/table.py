@@ -11,15 +11,22 @@ with x, a, y the cells of the state, action and next state.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from robotctl.common.atomic_files import save_npz
-from robotctl.common.checks import require
+from robotctl.common.checks import (
+    count,
+    require,
+)
 from robotctl.errors import CheckpointError, ConfigError
 from robotctl.learners.base import Experience, Learner, check_dims
+
+MAX_BINS = 10**4  # cells per dimension
+MAX_TABLE = 10**7  # entries of the whole table: 80 MB of float64 (twice: values, priorities)
 
 
 @dataclass(frozen=True)
@@ -27,13 +34,14 @@ class RasterConfig:
     """Hyper-parameters of the rasterised Q-table (defaults tuned on the centre-task twin)."""
 
     state_bins: tuple[int, ...] = (10,)
-    """Cells per state dimension (or one value for all)."""
+    """Cells per state dimension (or one value for all), each in [1, 10^4]; the whole table
+    (state cells times action cells) holds at most 10^7 entries (80 MB)."""
     state_low: tuple[float, ...] = (0.0,)
     """Lower state bound per dimension (or one value for all)."""
     state_high: tuple[float, ...] = (1.0,)
     """Upper state bound per dimension (or one value for all)."""
     action_bins: tuple[int, ...] = (5,)
-    """Cells per action dimension over [-1, 1] (or one value for all)."""
+    """Cells per action dimension over [-1, 1] (or one value for all), each in [1, 10^4]."""
     alpha: float = 0.3
     """Learning rate of eq. 7, in (0, 1]."""
     gamma: float = 0.7
@@ -43,12 +51,12 @@ class RasterConfig:
 
     def __post_init__(self) -> None:
         checks = [
-            ("state_bins", len(self.state_bins) > 0 and min(self.state_bins) >= 1, "counts >= 1"),
-            (
-                "action_bins",
-                len(self.action_bins) > 0 and min(self.action_bins) >= 1,
-                "counts >= 1",
-            ),
+            ("state_bins", len(self.state_bins) > 0
+             and all(count(b, 1, MAX_BINS) for b in self.state_bins),
+             f"counts in [1, {MAX_BINS}]"),
+            ("action_bins", len(self.action_bins) > 0
+             and all(count(b, 1, MAX_BINS) for b in self.action_bins),
+             f"counts in [1, {MAX_BINS}]"),
             ("alpha", 0 < self.alpha <= 1, "in (0, 1]"),
             ("gamma", 0 <= self.gamma <= 1, "in [0, 1]"),
         ]
@@ -131,6 +139,12 @@ class RasterLearner(Learner):
         check_dims("raster", state_dim, action_dim)
         self.config = cfg = config if config is not None else RasterConfig()
         self.state_dim, self.action_dim, self.seed = state_dim, action_dim, seed
+        cells = (math.prod(int(b) for b in _per_dim("state_bins", cfg.state_bins, state_dim))
+                 * math.prod(int(b) for b in _per_dim("action_bins", cfg.action_bins,
+                                                        action_dim)))
+        if cells > MAX_TABLE:
+            raise ConfigError(f"raster.state_bins: expected a table of at most {MAX_TABLE} "
+                              f"entries (state cells times action cells), got {cells}")
         self.states = Raster(
             _per_dim("state_bins", cfg.state_bins, state_dim),
             _per_dim("state_low", cfg.state_low, state_dim),

@@ -47,7 +47,11 @@ from pathlib import Path
 import numpy as np
 
 from robotctl.common.atomic_files import save_npz
-from robotctl.common.checks import finite, require
+from robotctl.common.checks import (
+    count,
+    finite,
+    require,
+)
 from robotctl.errors import CheckpointError, ConfigError, DivergedError
 from robotctl.learners.base import Experience, Learner, check_dims
 from robotctl.learners.replay import REPLAY_MODES, ReplayBuffer
@@ -70,11 +74,12 @@ class WireFitConfig:
     """Hyper-parameters of the wire-fitting learner (defaults tuned on the centre-task twin)."""
 
     hidden: tuple[int, ...] = (32, 32)
-    """Widths of the hidden layers of the MLP."""
+    """Widths of the hidden layers of the MLP: 1 to 8 layers of 1 to 1024 units (at most 8 M
+    weights, ~200 MB with Adam's moments)."""
     activation: str = "relu"
     """Hidden units: "relu" (rectifiers) or "tanh" (the seed's)."""
     n_wires: int = 8
-    """Number of wires (action, value) the network outputs per state."""
+    """Number of wires (action, value) the network outputs per state, in [1, 256]."""
     optimizer: str = "adam"
     """Weight updates: "adam" (Adam, ``beta1 = momentum``) or "momentum" (the seed's momentum
     SGD, eq. 14)."""
@@ -96,16 +101,20 @@ class WireFitConfig:
     advantage_k: float = 0.5
     """Advantage scale ``k`` in (0, 1] for ``target="advantage"`` (1 is Q-learning)."""
     replay: int = 128
-    """Past transitions re-presented after each new one (persistent excitation); 0 turns it off."""
+    """Past transitions re-presented after each new one (persistent excitation), in
+    [0, 10^4]; 0 turns it off."""
     replay_mode: str = "random"
     """Which past transitions: "random" (uniform, with replacement) or "recent" (the latest)."""
     replay_capacity: int = 10_000
-    """Transitions the replay buffer keeps (oldest dropped first)."""
+    """Transitions the replay buffer keeps (oldest dropped first), in [1, 10^6] (~300 MB with
+    16-dimensional states)."""
     batch_size: int = 16
     """Transitions per gradient step: the new one and its replays are presented in order, in
-    chunks of this many with their gradients summed. 1 is the seed's one update per sample."""
+    chunks of this many with their gradients summed, in [1, 10^4]. 1 is the seed's one update
+    per sample."""
     backprop_iters: int = 1
-    """Back-propagation steps per chunk (the seed's "back-propagation iterations" per sample)."""
+    """Back-propagation steps per chunk (the seed's "back-propagation iterations" per sample),
+    in [1, 1000]."""
     wire_spread: float = 0.8
     """Initial wire actions fill [-wire_spread, wire_spread]^action_dim (a maximin Latin
     hypercube), in (0, 1)."""
@@ -119,10 +128,11 @@ class WireFitConfig:
 
     def __post_init__(self) -> None:
         checks = [
-            ("hidden", len(self.hidden) > 0 and all(h >= 1 for h in self.hidden), "widths >= 1"),
+            ("hidden", 1 <= len(self.hidden) <= 8 and all(count(h, 1, 1024) for h in self.hidden),
+             "1 to 8 widths in [1, 1024]"),
             ("activation", self.activation in ACTIVATIONS, f"one of {ACTIVATIONS}"),
             ("optimizer", self.optimizer in OPTIMIZERS, f"one of {OPTIMIZERS}"),
-            ("n_wires", self.n_wires >= 1, ">= 1"),
+            ("n_wires", count(self.n_wires, 1, 256), "an integer in [1, 256]"),
             ("lr", finite(self.lr) and self.lr > 0, "a finite number > 0"),
             ("momentum", 0 <= self.momentum < 1, "in [0, 1)"),
             ("gamma", 0 <= self.gamma <= 1, "in [0, 1]"),
@@ -131,11 +141,12 @@ class WireFitConfig:
             ("qmax_grad", self.qmax_grad in QMAX_GRADS, f"one of {QMAX_GRADS}"),
             ("target", self.target in TARGETS, f"one of {TARGETS}"),
             ("advantage_k", 0 < self.advantage_k <= 1, "in (0, 1]"),
-            ("replay", self.replay >= 0, ">= 0"),
+            ("replay", count(self.replay, 0, 10**4), "an integer in [0, 10000]"),
             ("replay_mode", self.replay_mode in REPLAY_MODES, f"one of {REPLAY_MODES}"),
-            ("replay_capacity", self.replay_capacity >= 1, ">= 1"),
-            ("batch_size", self.batch_size >= 1, ">= 1"),
-            ("backprop_iters", self.backprop_iters >= 1, ">= 1"),
+            ("replay_capacity", count(self.replay_capacity, 1, 10**6),
+             "an integer in [1, 1000000]"),
+            ("batch_size", count(self.batch_size, 1, 10**4), "an integer in [1, 10000]"),
+            ("backprop_iters", count(self.backprop_iters, 1, 1000), "an integer in [1, 1000]"),
             ("wire_spread", 0 < self.wire_spread < 1, "in (0, 1)"),
             ("q_init", finite(self.q_init), "a finite number"),
             ("state_low", all(finite(v) for v in self.state_low), "finite numbers"),

@@ -37,7 +37,11 @@ import numpy as np
 from drivers.base import Camera, Driver, Frame, Simulation
 from drivers.clock import Clock
 from robotctl.common import seeding
-from robotctl.common.checks import finite, require
+from robotctl.common.checks import (
+    MAX_DURATION_S,
+    require,
+    within,
+)
 from robotctl.errors import ConfigError, DriverError
 from robotctl.tasks.base import Observation, Start, Task
 from robotctl.tasks.motion import Motion
@@ -51,8 +55,9 @@ class LoopConfig:
     """Timing of one step (TOML table ``[loop]``).
 
     Attributes:
-        action_time_s: how long a timed action is driven before the wheels stop, s, > 0.
-        settle_time_s: pause after stopping before sensing, s, >= 0 (0 in simulation).
+        action_time_s: how long a timed action is driven before the wheels stop, s, in
+            (0, 3600].
+        settle_time_s: pause after stopping before sensing, s, in [0, 3600] (0 in simulation).
     """
 
     action_time_s: float = 0.5
@@ -60,9 +65,11 @@ class LoopConfig:
 
     def __post_init__(self) -> None:
         require("action_time_s", self.action_time_s,
-                finite(self.action_time_s) and self.action_time_s > 0, "a duration > 0 s")
+                within(self.action_time_s, 0, MAX_DURATION_S) and self.action_time_s > 0,
+                f"a duration in (0, {MAX_DURATION_S:g}] s")
         require("settle_time_s", self.settle_time_s,
-                finite(self.settle_time_s) and self.settle_time_s >= 0, "a duration >= 0 s")
+                within(self.settle_time_s, 0, MAX_DURATION_S),
+                f"a duration in [0, {MAX_DURATION_S:g}] s")
 
 
 class Resetter(Protocol):

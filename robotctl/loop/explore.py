@@ -39,7 +39,12 @@ from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 
-from robotctl.common.checks import finite, require
+from robotctl.common.checks import (
+    MAX_EPISODES,
+    count,
+    finite,
+    require,
+)
 from robotctl.errors import ConfigError
 from robotctl.learners.base import Policy
 from robotctl.supervised.actions import action_vector
@@ -65,7 +70,8 @@ class ExploreConfig:
     epsilon_min: float | None = None
     """Where a decaying epsilon ends, in [0, epsilon]; None: a tenth of ``epsilon``."""
     decay_episodes: int = 20
-    """Episodes over which epsilon falls linearly to ``epsilon_min``, >= 0; 0 keeps it fixed."""
+    """Episodes over which epsilon falls linearly to ``epsilon_min``, in [0, 10^6]; 0 keeps it
+    fixed."""
     sigma: float = 0.2
     """Standard deviation of a random action around the greedy one, per component in action
     units; 0 draws random actions uniformly over [-1, 1]^d instead."""
@@ -84,7 +90,8 @@ class ExploreConfig:
             ("epsilon_min", self.epsilon_min is None or 0 <= self.epsilon_min <= 1 and (
                 self.decay_episodes == 0 or self.epsilon_min <= self.epsilon),
              "in [0, epsilon] (it is where a decaying epsilon ends)"),
-            ("decay_episodes", self.decay_episodes >= 0, "an integer >= 0"),
+            ("decay_episodes", count(self.decay_episodes, 0, MAX_EPISODES),
+             f"an integer in [0, {MAX_EPISODES}]"),
             ("sigma", finite(self.sigma) and self.sigma >= 0, "a number >= 0"),
             ("temperature", finite(self.temperature) and self.temperature > 0, "a number > 0"),
             ("p_supervisor", 0 <= self.p_supervisor <= 1, "a probability in [0, 1]"),

@@ -27,7 +27,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from robotctl.common.checks import finite, require
+from robotctl.common.checks import (
+    MAX_DURATION_S,
+    MAX_EPISODES,
+    MAX_SEED,
+    count,
+    require,
+    within,
+)
 from robotctl.errors import ConfigError
 from robotctl.learners import LEARNERS
 from robotctl.learners.rbf import RBFConfig
@@ -53,10 +60,10 @@ class RunSpec:
     Attributes:
         task: the task to learn, one of :data:`robotctl.tasks.TASKS`.
         learner: one of :data:`robotctl.learners.LEARNERS` ("random" is the baseline).
-        episodes: episodes in the run, >= 1.
-        eval_episodes: greedy evaluation episodes after the last one, >= 0: the learned
+        episodes: episodes in the run, in [1, 10^6].
+        eval_episodes: greedy evaluation episodes after the last one, in [0, 10^6]: the learned
             policy's greedy action, no exploration, no learning, starts of their own.
-        seed: seed of every random choice, >= 0.
+        seed: seed of every random choice, in [0, 2**63 - 1].
         clock: "lockstep" (learn every experience, deterministic) or "realtime" (wall-clock
             timing, the learner drops experiences that arrive while it is busy).
         driver: robot link URL; "" is the simulator, ``sim://<task>?seed=<seed>``.
@@ -64,7 +71,7 @@ class RunSpec:
             ``picamera2`` or ``replay:<folder or file>``.
         classifier: colour classifier file from ``robotctl calibrate``; "" calibrates from the
             simulator's ground truth (simulator only).
-        image_size: (width, height) of a real camera's frames, pixels.
+        image_size: (width, height) of a real camera's frames, pixels, each at most 8192.
     """
 
     task: str = "centre"
@@ -82,14 +89,17 @@ class RunSpec:
         require("task", self.task, self.task in TASKS, f"one of {', '.join(TASKS)}")
         require("learner", self.learner, self.learner in LEARNERS,
                 f"one of {', '.join(LEARNERS)}")
-        require("episodes", self.episodes, self.episodes >= 1, "an integer >= 1")
-        require("eval_episodes", self.eval_episodes, self.eval_episodes >= 0, "an integer >= 0")
-        require("seed", self.seed, self.seed >= 0, "an integer >= 0")
+        require("episodes", self.episodes, count(self.episodes, 1, MAX_EPISODES),
+                f"an integer in [1, {MAX_EPISODES}]")
+        require("eval_episodes", self.eval_episodes, count(self.eval_episodes, 0, MAX_EPISODES),
+                f"an integer in [0, {MAX_EPISODES}]")
+        require("seed", self.seed, count(self.seed, 0, MAX_SEED),
+                "an integer in [0, 2**63 - 1]")
         require("clock", self.clock, self.clock in CLOCKS, f"one of {', '.join(CLOCKS)}")
         require("image_size", self.image_size,
-                self.image_size[0] > 0 and self.image_size[0] % 2 == 0
-                and self.image_size[1] > 0 and self.image_size[1] % 4 == 0,
-                "[width, height] with an even width and a height divisible by 4")
+                0 < self.image_size[0] <= 8192 and self.image_size[0] % 2 == 0
+                and 0 < self.image_size[1] <= 8192 and self.image_size[1] % 4 == 0,
+                "[width, height] up to 8192 with an even width and a height divisible by 4")
 
     @property
     def driver_url(self) -> str:
@@ -107,11 +117,12 @@ class DaemonConfig:
         socket: the control socket; relative to ``$RUNTIME_DIRECTORY`` when set, else to
             ``run_dir``.
         socket_mode: permission bits of the socket, no access for others (e.g. 0o660).
-        reset_timeout_s: how long a real robot's reset waits for ``reset-done``, s; 0 waits
-            for ever.
-        reconnect_min_s: first wait after the robot link is lost, s (> 0); doubles each try ...
-        reconnect_max_s: ... up to this, s.
-        checkpoint_every: episodes between checkpoints, >= 1.
+        reset_timeout_s: how long a real robot's reset waits for ``reset-done``, s, in
+            [0, 86400]; 0 waits for ever.
+        reconnect_min_s: first wait after the robot link is lost, s, in (0, 3600]; doubles each
+            try ...
+        reconnect_max_s: ... up to this, s, in [reconnect_min_s, 3600].
+        checkpoint_every: episodes between checkpoints, in [1, 10^6].
     """
 
     run_dir: str = "run"
@@ -130,15 +141,16 @@ class DaemonConfig:
                 and self.socket_mode & 0o600 == 0o600,
                 "permission bits with read and write for the owner and none for others, "
                 "e.g. 0o660")
-        require("reset_timeout_s", self.reset_timeout_s,
-                finite(self.reset_timeout_s) and self.reset_timeout_s >= 0, "a duration >= 0 s")
+        require("reset_timeout_s", self.reset_timeout_s, within(self.reset_timeout_s, 0, 86400),
+                "a duration in [0, 86400] s")
         require("reconnect_min_s", self.reconnect_min_s,
-                finite(self.reconnect_min_s) and self.reconnect_min_s > 0, "a duration > 0 s")
+                within(self.reconnect_min_s, 0, MAX_DURATION_S) and self.reconnect_min_s > 0,
+                f"a duration in (0, {MAX_DURATION_S:g}] s")
         require("reconnect_max_s", self.reconnect_max_s,
-                finite(self.reconnect_max_s) and self.reconnect_max_s >= self.reconnect_min_s,
-                "a duration >= reconnect_min_s")
-        require("checkpoint_every", self.checkpoint_every, self.checkpoint_every >= 1,
-                "an integer >= 1")
+                within(self.reconnect_max_s, self.reconnect_min_s, MAX_DURATION_S),
+                f"a duration in [reconnect_min_s, {MAX_DURATION_S:g}] s")
+        require("checkpoint_every", self.checkpoint_every,
+                count(self.checkpoint_every, 1, MAX_EPISODES), f"an integer in [1, {MAX_EPISODES}]")
 
 
 @dataclass(frozen=True)

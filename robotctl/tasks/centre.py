@@ -20,7 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.base import Sensors
-from robotctl.common.checks import finite, require
+from robotctl.common.checks import (
+    MAX_STEPS,
+    count,
+    finite,
+    require,
+)
 from robotctl.tasks.base import Detections, Observation, Senses, Start, Task
 from robotctl.tasks.motion import Motion
 
@@ -33,9 +38,9 @@ class CentreConfig:
 
     Attributes:
         colour: name of the patch colour to centre under (the classifier must know it).
-        steps_per_episode: actions per episode, >= 1.
+        steps_per_episode: actions per episode, in [1, 10^6].
         start_distance: normalised image distance of the patch at the start, in (0, 0.5).
-        orientations: number of start headings, evenly spaced over 360 degrees, >= 1.
+        orientations: number of start headings, evenly spaced over 360 degrees, in [1, 360].
         lost_penalty: reward (negated) when the patch leaves the image, > 0.71 (worse than any
             in-view reward).
     """
@@ -48,11 +53,12 @@ class CentreConfig:
 
     def __post_init__(self) -> None:
         require("colour", self.colour, bool(self.colour), "a colour name")
-        require("steps_per_episode", self.steps_per_episode, self.steps_per_episode >= 1,
-                "an integer >= 1")
+        require("steps_per_episode", self.steps_per_episode,
+                count(self.steps_per_episode, 1, MAX_STEPS), f"an integer in [1, {MAX_STEPS}]")
         require("start_distance", self.start_distance, 0 < self.start_distance < 0.5,
                 "a normalised distance in (0, 0.5) (the patch must start in view)")
-        require("orientations", self.orientations, self.orientations >= 1, "an integer >= 1")
+        require("orientations", self.orientations, count(self.orientations, 1, 360),
+                "an integer in [1, 360]")
         require("lost_penalty", self.lost_penalty,
                 finite(self.lost_penalty) and self.lost_penalty > MAX_IN_VIEW_REWARD,
                 f"a finite number > {MAX_IN_VIEW_REWARD:.2f} (worse than any in-view reward)")

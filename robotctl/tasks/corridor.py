@@ -35,7 +35,15 @@ from pathlib import Path
 import numpy as np
 
 from drivers.base import Driver, Sensors, Simulation
-from robotctl.common.checks import finite, require
+from robotctl.common.checks import (
+    MAX_DURATION_S,
+    MAX_LENGTH_M,
+    MAX_STEPS,
+    count,
+    finite,
+    require,
+    within,
+)
 from robotctl.errors import ConfigError
 from robotctl.supervised.actions import action_code
 from robotctl.supervised.deds import Deds, DedsSpec
@@ -61,15 +69,16 @@ class CorridorConfig:
     """Parameters of the corridor task (TOML ``[corridor]``; lengths at the seeds' scale, m).
 
     Attributes:
-        scale: robot scale against the seeds' Pioneer, > 0 (0.2: a Thymio).
-        forward_m: a Forward move before scaling, m (the seeds' 0.5).
+        scale: robot scale against the seeds' Pioneer, in (0, 10] (0.2: a Thymio).
+        forward_m: a Forward move before scaling, m, in (0, 10] (the seeds' 0.5).
         forward_speed: normalised wheel speed of a Forward, in (0, 1].
         turn_speed: normalised wheel speed of a turn, in (0, 1] (0.19: ~45 deg/s on a Thymio).
-        stop_s: how long a Stop holds the wheels still, s, > 0.
-        poll_s: odometry read period while a move runs, s, > 0.
-        move_timeout_s: longest a move may take, s (a robot pinned by a wall times out).
-        steps_per_episode: step limit n_max, >= 1.
-        step_time_s: T_step of the reward, s, > 0.
+        stop_s: how long a Stop holds the wheels still, s, in (0, 3600].
+        poll_s: odometry read period while a move runs, s, in (0, 3600].
+        move_timeout_s: longest a move may take, s, in (0, 3600] (a robot pinned by a wall
+            times out).
+        steps_per_episode: step limit n_max, in [1, 10^6].
+        step_time_s: T_step of the reward, s, in (0, 3600].
         goal_reward: reward on reaching the goal, > 0.
         start_pose: the episodes' start (x m, y m, heading rad), odometry frame, not scaled.
         goal_pose: the goal (x m, y m, heading rad), odometry frame, not scaled.
@@ -95,15 +104,21 @@ class CorridorConfig:
     state: DedsSpec = field(default_factory=DedsSpec)
 
     def __post_init__(self) -> None:
-        for name in ("scale", "forward_m", "stop_s", "poll_s", "move_timeout_s", "step_time_s",
-                     "goal_reward"):
+        for name, high, unit in (("scale", 10.0, ""), ("forward_m", MAX_LENGTH_M, " m"),
+                                 ("stop_s", MAX_DURATION_S, " s"),
+                                 ("poll_s", MAX_DURATION_S, " s"),
+                                 ("move_timeout_s", MAX_DURATION_S, " s"),
+                                 ("step_time_s", MAX_DURATION_S, " s")):
             value = getattr(self, name)
-            require(name, value, finite(value) and value > 0, "a number > 0")
+            require(name, value, within(value, 0, high) and value > 0,
+                    f"a number in (0, {high:g}]{unit}")
+        require("goal_reward", self.goal_reward, finite(self.goal_reward)
+                and self.goal_reward > 0, "a number > 0")
         for name in ("forward_speed", "turn_speed"):
             value = getattr(self, name)
             require(name, value, finite(value) and 0 < value <= 1, "a wheel speed in (0, 1]")
-        require("steps_per_episode", self.steps_per_episode, self.steps_per_episode >= 1,
-                "an integer >= 1")
+        require("steps_per_episode", self.steps_per_episode,
+                count(self.steps_per_episode, 1, MAX_STEPS), f"an integer in [1, {MAX_STEPS}]")
 
 
 class CorridorTask(Task):

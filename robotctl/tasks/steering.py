@@ -16,7 +16,14 @@ import math
 import numpy as np
 
 from drivers.base import Sensors
-from robotctl.common.checks import finite, require
+from robotctl.common.checks import (
+    MAX_LENGTH_M,
+    MAX_STEPS,
+    count,
+    finite,
+    require,
+    within,
+)
 from robotctl.errors import ConfigError, DriverError
 from robotctl.reward.expression import RewardConfig, RewardFunction, compile_reward
 from robotctl.tasks.base import Detections, Observation, Senses, Task
@@ -27,17 +34,21 @@ IR_FULL_SCALE = 1023.0
 
 
 def check_motion(config: object) -> None:
-    """Range checks of the motion fields every steering task config has."""
+    """Range checks of the motion fields every steering task config has: steps_per_episode in
+    [1, 10^6], forward_m and wheel_base_m in (0, 10] m, max_speed_mps in (0, 10] m/s."""
     c = config
-    require("steps_per_episode", c.steps_per_episode, c.steps_per_episode >= 1, "an integer >= 1")
+    require("steps_per_episode", c.steps_per_episode, count(c.steps_per_episode, 1, MAX_STEPS),
+            f"an integer in [1, {MAX_STEPS}]")
     require("max_turn_rad", c.max_turn_rad, finite(c.max_turn_rad) and 0 < c.max_turn_rad
             <= math.pi, "an angle in (0, pi] rad")
-    require("forward_m", c.forward_m, finite(c.forward_m) and c.forward_m > 0, "a distance > 0 m")
+    require("forward_m", c.forward_m, within(c.forward_m, 0, MAX_LENGTH_M) and c.forward_m > 0,
+            f"a distance in (0, {MAX_LENGTH_M:g}] m")
     require("speed", c.speed, 0 < c.speed <= 1, "a normalised wheel speed in (0, 1]")
-    require("wheel_base_m", c.wheel_base_m, finite(c.wheel_base_m) and c.wheel_base_m > 0,
-            "a distance > 0 m")
-    require("max_speed_mps", c.max_speed_mps, finite(c.max_speed_mps) and c.max_speed_mps > 0,
-            "a speed > 0 m/s")
+    require("wheel_base_m", c.wheel_base_m,
+            within(c.wheel_base_m, 0, MAX_LENGTH_M) and c.wheel_base_m > 0,
+            f"a distance in (0, {MAX_LENGTH_M:g}] m")
+    require("max_speed_mps", c.max_speed_mps, within(c.max_speed_mps, 0, 10) and
+            c.max_speed_mps > 0, "a speed in (0, 10] m/s")
 
 
 class SteeringTask(Task):
