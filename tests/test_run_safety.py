@@ -187,3 +187,28 @@ def test_a_full_disk_is_one_line_without_the_writer_threads_traceback(tmp_path):
     line = one_error_line(p)
     assert "run.db" in line or "No space" in line or "too large" in line
 
+
+
+def test_the_daemon_refuses_to_resume_a_run_without_checkpoints_and_keeps_it(tmp_path):
+    state, runtime = tmp_path / "state", tmp_path / "runtime"
+    runtime.mkdir(mode=0o750)
+    config = CONFIG.replace("[run]\n", '[run]\nclock = "realtime"\n') + "[loop]\n" \
+        "action_time_s = 0.01\n"
+    out = state / "run"
+    state.mkdir()
+    assert cli(tmp_path, out, config=config).returncode == 0
+    before = counts(out / "run.db")
+    for name in ("checkpoint.npz", "checkpoint.prev.npz"):
+        (out / name).unlink()
+    cfg = tmp_path / "robotctl.toml"
+    cfg.write_text(config.replace("[run]\n", "[run]\nepisodes = 3\nseed = 1\n"))
+    env = {k: v for k, v in os.environ.items() if k not in ("NOTIFY_SOCKET", "WATCHDOG_USEC")}
+    p = subprocess.run([sys.executable, "-m", "robotctl.cli", "run", "--config", str(cfg)],
+                       capture_output=True, text=True, cwd=tmp_path, timeout=120,
+                       env={**env, "PYTHONPATH": str(REPO), "STATE_DIRECTORY": str(state),
+                            "RUNTIME_DIRECTORY": str(runtime)})
+    assert p.returncode != 0 and "Traceback" not in p.stderr, p.stderr
+    errors = [ln for ln in p.stderr.splitlines() if "error" in ln.lower()]
+    assert len(errors) == 1 and f"run.db holds 3 episodes and {before[1]} experiences but no " \
+        "checkpoint" in errors[0], p.stderr
+    assert counts(out / "run.db") == before

@@ -267,9 +267,10 @@ def _check_resumable(store: RunStore, path: Path, checkpoint: Path | None, done:
         return
     raise CheckpointError(
         f"{path}: run.db holds {episodes} episode{'' if episodes == 1 else 's'} and "
-        f"{experiences} experience{'' if experiences == 1 else 's'} but {what}; resuming would "
-        f"delete them, so nothing was changed: restore checkpoint.npz, or copy run.db away and "
-        f"start over with --force (deletes run.db, summary.json, the checkpoints and plots)")
+        f"{experiences} experience{'' if experiences == 1 else 's'} but {what}; nothing was "
+        f"changed (resuming would delete them): restore checkpoint.npz, or start over with "
+        f"--force (robotctl run: move the folder away), which deletes run.db, summary.json and "
+        f"the plots")
 
 
 def _reflexes(config: RunConfig, task: Task) -> Reflexes | None:
