@@ -3,9 +3,11 @@ robot could mean: nonsense is one line naming the file, table and key, before an
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import subprocess
 import sys
+import typing
 from pathlib import Path
 
 import pytest
@@ -128,3 +130,46 @@ def test_a_raster_table_beyond_ten_million_entries_is_refused_before_it_is_alloc
         RasterLearner(state_dim=1, action_dim=2, config=config)
     RasterLearner(state_dim=1, action_dim=2, config=RasterConfig(state_bins=(1000,),
                                                                  action_bins=(100,)))
+
+
+def _numeric_keys(cls: type, prefix: tuple[str, ...] = ()):
+    """(table, key, type) of every int, float or tuple-of-numbers field under ``cls``."""
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        kind = hints[f.name]
+        if dataclasses.is_dataclass(kind):
+            yield from _numeric_keys(kind, (*prefix, f.name))
+        elif prefix and kind in (int, float, tuple[int, ...], tuple[float, ...]):
+            yield ".".join(prefix), f.name, kind
+
+
+# Not a duration, count or size: values in reward units, learning-rate-like constants and state
+# bounds, which only need to be finite (each is checked for that).
+UNBOUNDED = {
+    "centre.lost_penalty", "corridor.goal_reward", "wirefit.lr", "wirefit.smoothing",
+    "wirefit.eps", "wirefit.q_init", "wirefit.state_low", "wirefit.state_high",
+    "raster.state_low", "raster.state_high", "raster.q_init", "rbf.sigma", "tabular.q_init",
+    "explore.sigma", "explore.temperature", "upa.step", "upa.eps",
+}
+# [upa] (robotctl/reward/tuning.py) belongs to another room; its counts are reported there.
+ELSEWHERE = {"upa.window", "upa.check_window", "upa.patience", "upa.max_iterations"}
+
+
+def test_every_other_numeric_key_refuses_a_huge_value(tmp_path):
+    huge = {int: str(HUGE), float: "1e300", tuple[int, ...]: f"[{HUGE}]",
+            tuple[float, ...]: "[1e300]"}
+    accepted, seen = [], 0
+    for table, key, kind in _numeric_keys(RunConfig):
+        name = f"{table}.{key}"
+        if name in UNBOUNDED | ELSEWHERE or (name == "run.seed" and kind is int):
+            continue  # run.seed's bound is 2**63 - 1 itself (a flag's larger one is refused)
+        seen += 1
+        cfg = tmp_path / "probe.toml"
+        cfg.write_text(f"[{table}]\n{key} = {huge[kind]}\n")
+        try:
+            load_config(cfg)
+        except ConfigError as e:
+            assert f"{name}: expected " in str(e) and "\n" not in str(e)
+        else:
+            accepted.append(name)
+    assert accepted == [] and seen >= 40
