@@ -38,7 +38,7 @@ from robotctl.loop.learner_thread import LearnerThread
 from robotctl.loop.reflexes import Reflexes
 from robotctl.runs.checkpoints import latest_checkpoint
 from robotctl.runs.config import RunConfig, from_mapping
-from robotctl.runs.directory import RunDirectory
+from robotctl.runs.directory import RunDirectory, refuse_symlinks
 from robotctl.runs.dynamic_upa import DynamicUPA
 from robotctl.runs.run import SUMMARY, Run, versions
 from robotctl.runs.store import RunStore
@@ -49,7 +49,9 @@ from robotctl.vision import ColourClassifier
 log = logging.getLogger(__name__)
 
 def stored_config(directory: Path) -> RunConfig:
-    """The configuration a run directory was started with (for ``--resume``)."""
+    """The configuration a run directory was started with (for ``--resume``); a symlinked
+    store is refused, as :class:`RunDirectory` refuses it."""
+    refuse_symlinks(Path(directory) / "run.db")
     with RunStore.open(Path(directory) / "run.db") as store:
         data = store.run_info()["config"]
     return from_mapping(RunConfig, data, str(Path(directory) / "run.db"))

@@ -23,7 +23,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from robotctl.errors import ConfigError
-from robotctl.runs.store import connect, refuse_symlinks
+from robotctl.runs.store import connect
 
 log = logging.getLogger(__name__)
 
@@ -172,6 +172,15 @@ class RunDirectory:
     def __repr__(self) -> str:
         state = "closed" if self.closed else "locked"
         return f"RunDirectory({str(self.path)!r}, resume={self.resume}, {state})"
+
+
+def refuse_symlinks(db: Path) -> None:
+    """Raise ConfigError if the store ``db`` (``DIR/run.db``) or its ``-wal``, ``-shm`` or
+    ``-journal`` is a symbolic link: SQLite would open its target, and write to it."""
+    for p in (Path(f"{db}{suffix}") for suffix in ("", "-wal", "-shm", "-journal")):
+        if p.is_symlink():
+            raise ConfigError(f"{p} is a symbolic link; a run store is never opened through one "
+                              "(SQLite would write to its target): remove it")
 
 
 def _empty_run(path: Path) -> bool:

@@ -133,19 +133,6 @@ def connect(path: Path, *, readonly: bool = False) -> sqlite3.Connection:
     return conn
 
 
-STORE_SUFFIXES = ("", "-wal", "-shm", "-journal")
-
-
-def refuse_symlinks(path: Path) -> None:
-    """Raise StoreError if ``run.db`` at ``path`` or its ``-wal``, ``-shm`` or ``-journal`` is a
-    symbolic link: SQLite would open its target, and write to it."""
-    for suffix in STORE_SUFFIXES:
-        p = Path(f"{path}{suffix}")
-        if p.is_symlink():
-            raise StoreError(f"{p} is a symbolic link; a run store is never opened through one "
-                             "(SQLite would write to its target): remove it")
-
-
 def _f64(x: ArrayLike, name: str) -> bytes:
     a = np.asarray(x, dtype=_F64)
     if a.ndim != 1:
@@ -213,7 +200,6 @@ class RunStore:
             )
         except (TypeError, ValueError) as e:
             raise StoreError(f"{path}: config or versions not JSON-serialisable: {e}") from e
-        refuse_symlinks(path)
         try:
             os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
         except FileExistsError:
@@ -238,7 +224,6 @@ class RunStore:
     def open(cls, path: Path) -> RunStore:
         """Open an existing ``run.db``, to continue it (resume) or to read it."""
         path = Path(path)
-        refuse_symlinks(path)
         if not path.is_file():
             raise StoreError(f"{path}: no such run store")
         try:
