@@ -63,9 +63,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --view: the control socket (default <out>/robotctl.sock)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--resume", action="store_true",
-                      help="continue the interrupted run in --out with its own configuration")
+                      help="continue the interrupted run in --out with its own configuration "
+                      "(refused, run.db untouched, if its checkpoints are gone)")
     mode.add_argument("--force", action="store_true",
-                      help="replace the run already in --out")
+                      help="replace the run already in --out, once the new run's driver, "
+                      "camera, task and learner are ready (a bad config deletes nothing)")
 
 
 def with_flags(config: RunConfig, args: argparse.Namespace) -> RunConfig:
