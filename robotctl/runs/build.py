@@ -9,8 +9,12 @@ turns a validated :class:`~robotctl.runs.config.RunConfig` into the same objects
 The :class:`~robotctl.runs.run.Run` records as it goes (see there). A run killed at any moment
 leaves a consistent directory; ``resume=True`` continues it from its checkpoint: the unfinished
 episode is dropped from the store and run again, so with the lockstep clock the finished run
-equals an uninterrupted one. An interrupted run keeps the checkpoint of its last finished
-episode.
+equals an uninterrupted one. An interrupted run keeps the checkpoint of its last finished episode.
+
+The store is never cut to match a checkpoint that is missing or older than the checkpoint
+period explains: such a resume is refused (``CheckpointError``), ``run.db`` untouched. Nothing in
+the run directory changes (no ``--force`` deletion, no new ``run.db``, no truncation) until the
+driver, camera, classifier, task, learner and explorer have all been made.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ from robotctl.loop.learner_thread import LearnerThread
 from robotctl.loop.reflexes import Reflexes
 from robotctl.runs.checkpoints import latest_checkpoint
 from robotctl.runs.config import RunConfig, from_mapping
-from robotctl.runs.directory import RunDirectory
+from robotctl.runs.directory import RunDirectory, refuse_symlinks
 from robotctl.runs.dynamic_upa import DynamicUPA
 from robotctl.runs.run import SUMMARY, Run, versions
 from robotctl.runs.store import RunStore
@@ -45,7 +49,9 @@ from robotctl.vision import ColourClassifier
 log = logging.getLogger(__name__)
 
 def stored_config(directory: Path) -> RunConfig:
-    """The configuration a run directory was started with (for ``--resume``)."""
+    """The configuration a run directory was started with (for ``--resume``); a symlinked
+    store is refused, as :class:`RunDirectory` refuses it."""
+    refuse_symlinks(Path(directory) / "run.db")
     with RunStore.open(Path(directory) / "run.db") as store:
         data = store.run_info()["config"]
     return from_mapping(RunConfig, data, str(Path(directory) / "run.db"))
@@ -176,8 +182,10 @@ def build(
         directory = store = evaluated = None
         results: list[EpisodeResult] = []
         previous: dict[str, float] = {}
-        checkpoint = None
+        checkpoint, done = None, 0
         if out is not None:
+            # checks and the lock only: nothing in the directory is deleted or created (but
+            # the lock) until everything below has succeeded
             directory = stack.enter_context(RunDirectory(Path(out), resume=resume, force=force))
             if resume:
                 store = stack.enter_context(RunStore.open(directory.db_path))
@@ -190,21 +198,8 @@ def build(
                     raise ConfigError(f"{directory.path}: cannot resume with another configuration:"
                                       f" {_first_difference(before, now)}")
                 checkpoint, done = latest_checkpoint(directory.path)
-                store.truncate(done)
-                results = [EpisodeResult.from_json(row) for row in store.episodes()]
-                if len(results) != done:
-                    raise CheckpointError(f"{checkpoint}: holds {done} episodes, the store "
-                                          f"{len(results)}: the run directory is inconsistent")
-                counts = store.counts()
-                previous = {"offered": counts["experiences"], "learned": counts["learned"],
-                            "wall_s": _previous_wall(directory.path / SUMMARY)}
-                if done == spec.episodes:
-                    evaluated = _previous_evaluation(directory.path / SUMMARY,
-                                                     spec.eval_episodes)
-            else:
-                store = stack.enter_context(RunStore.create(
-                    directory.db_path, config=config.to_json(), seed=spec.seed,
-                    versions=versions()))
+                _check_resumable(store, directory.path, checkpoint, done,
+                                 config.daemon.checkpoint_every)
         env = stack.enter_context(build_env(config, resetter=resetter, source=source))
         task = env.task
         if checkpoint is not None:
@@ -220,7 +215,6 @@ def build(
         # The random baseline acts uniformly at random by itself: nothing to explore on top.
         explore = ExploreConfig(mode="none") if spec.learner == "random" else config.explore
         thread = LearnerThread(learner, lockstep=spec.clock == "lockstep")
-        hooks = [_recorder(store, env)] if store is not None else []
         dynamic = None
         if config.upa.dynamic:
             if not isinstance(task, SteeringTask):
@@ -230,15 +224,55 @@ def build(
                                  components=task.state_dim)
             if checkpoint is not None:
                 dynamic.restore(read_extra(checkpoint).get("dynamic_upa"), str(checkpoint))
+        explorer = make_explorer(explore, learner=spec.learner, task=task)
+        reflexes = _reflexes(config, task)
+        # Everything that can fail before the first step has succeeded: only now is the
+        # directory changed (the unfinished episode dropped, or the old run replaced).
+        if directory is not None and store is not None:
+            store.truncate(done)
+            results = [EpisodeResult.from_json(row) for row in store.episodes()]
+            if len(results) != done:
+                raise CheckpointError(f"{checkpoint}: holds {done} episodes, the store "
+                                      f"{len(results)}: the run directory is inconsistent")
+            counts = store.counts()
+            previous = {"offered": counts["experiences"], "learned": counts["learned"],
+                        "wall_s": _previous_wall(directory.path / SUMMARY)}
+            if done == spec.episodes:
+                evaluated = _previous_evaluation(directory.path / SUMMARY, spec.eval_episodes)
+        elif directory is not None:
+            directory.clear()
+            store = stack.enter_context(RunStore.create(
+                directory.db_path, config=config.to_json(), seed=spec.seed,
+                versions=versions()))
+        hooks: list = [_recorder(store, env)] if store is not None else []
+        if dynamic is not None:
             hooks.append(dynamic)
-        controller = Controller(env=env, learner=thread,
-                                explorer=make_explorer(explore, learner=spec.learner,
-                                                       task=task),
-                                seed=spec.seed, hooks=hooks,
-                                reflexes=_reflexes(config, task))
+        controller = Controller(env=env, learner=thread, explorer=explorer, seed=spec.seed,
+                                hooks=hooks, reflexes=reflexes)
         return Run(config, env, learner, thread, controller, directory, store, results=results,
                    previous=previous, evaluated=evaluated, dynamic=dynamic,
                    _stack=stack.pop_all())
+
+
+def _check_resumable(store: RunStore, path: Path, checkpoint: Path | None, done: int,
+                     every: int) -> None:
+    """Refuse a resume that would delete finished episodes from ``run.db`` to match the
+    checkpoint: none at all, or one older than the checkpoint period can explain (a kill
+    between an episode's commit and its checkpoint leaves up to ``every`` episodes unlearned)."""
+    counts = store.counts()
+    episodes, experiences = counts["episodes"], counts["experiences"]
+    if checkpoint is None and episodes > 0:
+        what = "no checkpoint"
+    elif checkpoint is not None and episodes > done + every:
+        what = f"its newest checkpoint ({checkpoint.name}) has learned only {done}"
+    else:
+        return
+    raise CheckpointError(
+        f"{path}: run.db holds {episodes} episode{'' if episodes == 1 else 's'} and "
+        f"{experiences} experience{'' if experiences == 1 else 's'} but {what}; nothing was "
+        f"changed (resuming would delete them): restore checkpoint.npz, or start over with "
+        f"--force (robotctl run: move the folder away), which deletes run.db, summary.json and "
+        f"the plots")
 
 
 def _reflexes(config: RunConfig, task: Task) -> Reflexes | None:

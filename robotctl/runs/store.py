@@ -494,7 +494,8 @@ class RunStore:
             while self._write_batch(conn):
                 pass
         except BaseException as e:  # handed to the callers by flush()/close()/add_*()
-            log.exception("run store writer failed on %s", self.path)
+            # only with -v: the caller's one-line StoreError is what the user reads first
+            log.debug("run store writer failed on %s", self.path, exc_info=True)
             self._error = e
             self._release_waiters()
         finally:
