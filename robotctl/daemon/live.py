@@ -44,6 +44,11 @@ class StopRequested(KeyboardInterrupt):
     """``robotctl ctl stop`` (or the view's stop button): unwinds the loop like SIGTERM."""
 
 
+class ControlFailed(KeyboardInterrupt):
+    """The control socket's server thread died: unwinds the loop like SIGTERM (the episode is
+    kept, the motors stop), then the command fails; nobody could stop the robot otherwise."""
+
+
 class LiveRun:
     """The control-socket side of a run; see the module docstring.
 
@@ -68,6 +73,8 @@ class LiveRun:
         self._paused = threading.Event()
         self._stop = threading.Event()
         self._reset_done = threading.Event()
+        self._failure: BaseException | None = None
+        self._moved_s = 0.0  # the run's Motion.moved_s at the previous step
         self._next_ping = 0.0
         self._next_status = 0.0
         self._run: Run | None = None
@@ -89,7 +96,14 @@ class LiveRun:
             if run.env.camera is not None:  # live frames while the robot moves
                 run.env.motion.watcher = self.feed.previews(run.env.camera)
             self._results, self._evaluation = run.results, run.evaluation
+            self._moved_s = run.env.motion.moved_s
         self._run = run
+
+    def fail(self, error: BaseException) -> None:
+        """The control socket's server thread died of ``error`` (any thread): the control
+        thread raises :class:`ControlFailed` at its next step or wait (within 0.1 s)."""
+        self._failure = error
+        self._stop.set()  # ends a pause or a wait at once
 
     def close(self) -> None:
         """Stop the view feed's thread; idempotent."""
@@ -142,13 +156,9 @@ class LiveRun:
     # -- the control thread -------------------------------------------------------------------
     def on_step(self, record: StepRecord) -> None:
         """After every step, on the control thread: watchdog, status, view feed, pause, stop."""
-        if self.realtime:
-            loop_ms = 1000 * (sum(record.timings.values()) - self.loop.action_time_s
-                              - self.loop.settle_time_s)
-        else:  # a simulated action takes no wall time to speak of: leave it out
-            loop_ms = 1000 * sum(t for stage, t in record.timings.items() if stage != "act")
-        self._loop_ms.append(loop_ms)
         run = self._run
+        loop_ms = 1000 * self._loop_s(record, run)
+        self._loop_ms.append(loop_ms)
         if run is not None:
             offered = run.thread.offered
             self._set(episode=record.episode, step=record.step, last_loop_ms=round(loop_ms, 3),
@@ -165,6 +175,27 @@ class LiveRun:
             self._sleep(0.1)
         if self._status.get("state") == "paused":
             self._set(state="running")
+        self._check_stop()
+
+    def _loop_s(self, record: StepRecord, run: Run | None) -> float:
+        """The step's own time, s, >= 0: every stage but the action, plus what the action took
+        beyond its moves (as measured: :attr:`robotctl.tasks.motion.Motion.moved_s`) and the
+        settling. Never the stage sum less the nominal action time: a realtime simulator's
+        clock takes the time spent between steps out of the next hold."""
+        others = sum(t for stage, t in record.timings.items() if stage != "act")
+        if not self.realtime:  # a simulated action takes no wall time to speak of: leave it out
+            return others
+        if run is not None:
+            moved, self._moved_s = run.env.motion.moved_s - self._moved_s, run.env.motion.moved_s
+        else:
+            moved = self.loop.action_time_s
+        beyond = record.timings.get("act", 0.0) - moved - self.loop.settle_time_s
+        return others + max(0.0, beyond)
+
+    def _check_stop(self) -> None:
+        """Raise ControlFailed or StopRequested when due (control thread only)."""
+        if self._failure is not None:
+            raise ControlFailed(f"the control socket failed: {self._failure!r}")
         if self._stop.is_set():
             raise StopRequested("stop command")
 
@@ -189,8 +220,7 @@ class LiveRun:
         end = time.monotonic() + seconds
         while (left := end - time.monotonic()) > 0:
             self.tick()
-            if self._stop.is_set():
-                raise StopRequested("stop command")
+            self._check_stop()
             self._stop.wait(min(left, 0.1))
 
     def set_status(self, **fields: Any) -> None:

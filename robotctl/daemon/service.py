@@ -15,6 +15,8 @@ Life of the daemon:
    ``build()`` is retried with a doubling back-off while the watchdog is fed; the run continues.
 6. SIGTERM, SIGINT or ``stop``: the episode in progress is recorded ("interrupted"), the motors
    stop, the store is flushed, a checkpoint written; exit 0.
+7. The control socket's server thread dies (a bug: every bad client is bounded, see
+   :class:`~robotctl.daemon.control.ControlServer`): as 6, then exit 1 with one line.
 
 The control socket's side (status, pause, stop, resets, the view feed) is
 :class:`robotctl.daemon.live.LiveRun`, which ``robotctl sim --view`` shares.
@@ -30,12 +32,13 @@ from robotctl.daemon.control import ControlServer
 from robotctl.daemon.live import (
     LATENCY_WINDOW,
     STATUS_PERIOD_S,
+    ControlFailed,
     LiveRun,
     SocketResetter,
     StopRequested,
 )
 from robotctl.daemon.sdnotify import Notifier
-from robotctl.errors import DriverError
+from robotctl.errors import ControlError, DriverError
 from robotctl.loop.env import SimResetter
 from robotctl.runs.build import build
 from robotctl.runs.checkpoints import latest_checkpoint
@@ -92,15 +95,22 @@ class Daemon(LiveRun):
 
     # -- the control thread -------------------------------------------------------------------
     def serve(self) -> int:
-        """Run until the run is complete (0), or a signal or ``stop`` ends it (0)."""
+        """Run until the run is complete (0), or a signal or ``stop`` ends it (0).
+
+        Raises ControlError (after the motors stopped and the episode was recorded) when the
+        control socket's server thread died: exit 1, and systemd starts the daemon again.
+        """
         self.paths.run_dir.parent.mkdir(parents=True, exist_ok=True)
         if not self.paths.socket.parent.exists():
             self.paths.socket.parent.mkdir(parents=True, exist_ok=True)
         with ControlServer(self.paths.socket, mode=self.config.daemon.socket_mode,
-                           handle=self.handle):
+                           handle=self.handle, on_failure=self.fail):
             log.info("control socket %s", self.paths.socket)
             try:
                 return self._serve()
+            except ControlFailed as e:
+                raise ControlError(f"{self.paths.socket}: {e}; motors stopped, store flushed, "
+                                   "checkpoint written") from None
             except KeyboardInterrupt as e:
                 why = "stop command" if isinstance(e, StopRequested) else "signal"
                 log.info("stopped by %s; motors stopped, store flushed, checkpoint written",
