@@ -31,17 +31,24 @@ steps_per_episode = 15
 
 class Daemon:
     """``robotctl run --config CONFIG [ARGS]`` under ``root``; notifications collected in
-    ``notes``."""
+    ``notes``.
+
+    With ``systemd_dirs`` (the default) it gets ``$STATE_DIRECTORY`` and ``$RUNTIME_DIRECTORY``
+    as under systemd; without, neither, as a user starts it in ``root``: the run directory and
+    socket are then ``root/run`` and ``root/run/robotctl.sock``. ``preexec_fn`` runs in the
+    child before it starts (e.g. to lower its file descriptor limit).
+    """
 
     def __init__(self, root: Path, config: str, *, env: dict[str, str] | None = None,
-                 watchdog_usec: int = 400_000, args: tuple[str, ...] = ()) -> None:
+                 watchdog_usec: int = 400_000, args: tuple[str, ...] = (),
+                 systemd_dirs: bool = True, preexec_fn=None) -> None:
         self.root = root
         (root / "state").mkdir(parents=True, exist_ok=True)
         (root / "runtime").mkdir(mode=0o750, parents=True, exist_ok=True)
         self.config = root / "robotctl.toml"
         self.config.write_text(config)
-        self.socket = root / "runtime" / "robotctl.sock"
-        self.run_dir = root / "state" / "run"
+        self.socket = root / ("runtime" if systemd_dirs else "run") / "robotctl.sock"
+        self.run_dir = root / ("state" if systemd_dirs else "") / "run"
         self.notes: list[tuple[float, str]] = []
         self._notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
         notify_path = root / "notify"
@@ -57,11 +64,14 @@ class Daemon:
                    "RUNTIME_DIRECTORY": str(root / "runtime"),
                    "NOTIFY_SOCKET": str(notify_path), "WATCHDOG_USEC": str(watchdog_usec)}
         environ.pop("WATCHDOG_PID", None)
+        if not systemd_dirs:
+            del environ["STATE_DIRECTORY"], environ["RUNTIME_DIRECTORY"]
         with self.log.open("wb") as err:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", "robotctl.cli", "run", "--config", str(self.config),
                  *args],
-                stdout=subprocess.DEVNULL, stderr=err, cwd=root, env=environ)
+                stdout=subprocess.DEVNULL, stderr=err, cwd=root, env=environ,
+                preexec_fn=preexec_fn)
 
     def _read(self) -> None:
         while self._reading:
