@@ -16,6 +16,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
+from robotctl import __version__
 from robotctl.errors import MissingExtra, RobotctlError
 
 COMMANDS = (
@@ -41,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="example: robotctl sim --task centre --learner wirefit --out runs/demo",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    parser.add_argument("--version", action="version", version=f"robotctl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         module = importlib.import_module(f"robotctl.commands.{name.replace('-', '_')}")

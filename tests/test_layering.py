@@ -21,6 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("robotctl", "drivers", "sim_backend")
 
 FLOORS: tuple[frozenset[str], ...] = tuple(frozenset(f) for f in (
+    {"robotctl"},  # the package's __init__: imports nothing of the project; its __version__
     {"robotctl.errors"},
     {"robotctl.common"},
     {"drivers", "robotctl.sweeps"},
@@ -33,7 +34,6 @@ FLOORS: tuple[frozenset[str], ...] = tuple(frozenset(f) for f in (
     {"robotctl.view", "robotctl.plots"},
     {"robotctl.commands"},
     {"robotctl.cli"},
-    {"robotctl"},  # the package's __init__: imports nothing of the project
 ))
 """The rooms, floor by floor from the bottom."""
 
@@ -78,7 +78,8 @@ def room_of(module: str) -> str | None:
 def imported(tree: ast.AST, module: str, is_package: bool) -> list[tuple[int, str]]:
     """Every module a source imports, anywhere in it: ``(line, dotted name)``. ``from pkg import
     name`` yields ``pkg.name``, as the name may be a submodule (``from robotctl import plots``);
-    it is in ``pkg``'s room either way."""
+    it is in ``pkg``'s room either way. A dunder (``from robotctl import __version__``) is the
+    package's own attribute: it yields ``pkg``."""
     found = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -89,7 +90,8 @@ def imported(tree: ast.AST, module: str, is_package: bool) -> list[tuple[int, st
                 anchor = module.split(".")
                 anchor = anchor[:len(anchor) - node.level + (1 if is_package else 0)]
                 base = ".".join(anchor + ([base] if base else []))
-            found += [(node.lineno, f"{base}.{alias.name}") for alias in node.names]
+            found += [(node.lineno, base if alias.name.startswith("__") else
+                       f"{base}.{alias.name}") for alias in node.names]
     return found
 
 
