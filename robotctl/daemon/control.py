@@ -115,8 +115,9 @@ class ControlServer:
 
     * at most :data:`MAX_CLIENTS` connections at a time, and none that would leave fewer than
       :data:`FD_HEADROOM` file descriptors below the process's limit (the run store,
-      checkpoints and camera need theirs): one more is answered with a one-line ``busy`` error
-      and closed; ``EMFILE`` (or ``ENFILE``) from ``accept()`` stops accepting for
+      checkpoints and camera need theirs): a newcomer closes the connection idle the longest,
+      or, when every one is in the middle of a request, is answered with a one-line ``busy``
+      error and closed; ``EMFILE`` (or ``ENFILE``) from ``accept()`` stops accepting for
       :data:`ACCEPT_BACKOFF_S`, then it tries again;
     * a request line of at most :data:`MAX_LINE` bytes (a longer one, or one nested too deeply
       to parse, gets a one-line error);
@@ -282,14 +283,17 @@ class ControlServer:
                 self._accept_again = time.monotonic() + ACCEPT_BACKOFF_S
                 return
             sock.setblocking(False)
-            if len(self._clients) >= MAX_CLIENTS or (
-                    sock.fileno() >= self._fd_limit - FD_HEADROOM):
+            idle = [c for c in self._clients.values() if not c.busy]
+            full = len(self._clients) >= MAX_CLIENTS
+            if sock.fileno() >= self._fd_limit - FD_HEADROOM or (full and not idle):
                 with contextlib.suppress(OSError):
                     sock.send(_encode({"ok": False, "error": "busy: too many connections, try "
                                        "again later"}))
                 sock.close()
                 self._warn("refused a client as busy (too many connections)")
                 continue
+            if full:  # the newcomer has something to say; the longest idle has not
+                self._drop(min(idle, key=lambda c: c.deadline))
             self._clients[sock] = _Client(sock, time.monotonic())
             self._sel.register(sock, selectors.EVENT_READ)
 
