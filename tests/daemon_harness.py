@@ -36,12 +36,14 @@ class Daemon:
     With ``systemd_dirs`` (the default) it gets ``$STATE_DIRECTORY`` and ``$RUNTIME_DIRECTORY``
     as under systemd; without, neither, as a user starts it in ``root``: the run directory and
     socket are then ``root/run`` and ``root/run/robotctl.sock``. ``preexec_fn`` runs in the
-    child before it starts (e.g. to lower its file descriptor limit).
+    child before it starts (e.g. to lower its file descriptor limit). ``entry`` is how Python
+    runs it: ``-m robotctl.cli``, or ``-c CODE`` that ends in it (to inject a fault).
     """
 
     def __init__(self, root: Path, config: str, *, env: dict[str, str] | None = None,
                  watchdog_usec: int = 400_000, args: tuple[str, ...] = (),
-                 systemd_dirs: bool = True, preexec_fn=None) -> None:
+                 systemd_dirs: bool = True, preexec_fn=None,
+                 entry: tuple[str, ...] = ("-m", "robotctl.cli")) -> None:
         self.root = root
         (root / "state").mkdir(parents=True, exist_ok=True)
         (root / "runtime").mkdir(mode=0o750, parents=True, exist_ok=True)
@@ -68,7 +70,7 @@ class Daemon:
             del environ["STATE_DIRECTORY"], environ["RUNTIME_DIRECTORY"]
         with self.log.open("wb") as err:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "robotctl.cli", "run", "--config", str(self.config),
+                [sys.executable, *entry, "run", "--config", str(self.config),
                  *args],
                 stdout=subprocess.DEVNULL, stderr=err, cwd=root, env=environ,
                 preexec_fn=preexec_fn)

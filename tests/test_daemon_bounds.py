@@ -99,8 +99,8 @@ def test_a_nested_line_and_1100_connections_leave_ctl_stop_working(tmp_path):
         assert request(d.socket, "status", timeout_s=2.0)["ok"]  # while 200 are still held
         t0 = time.monotonic()
         assert request(d.socket, "stop", timeout_s=2.0)["stopping"] is True
-        assert time.monotonic() - t0 < 2.0
         d.proc.wait(30)
+        assert time.monotonic() - t0 < 2.0, "ctl stop took longer than 2 s"
         for c in held:
             c.close()
         assert d.proc.returncode == 0, d.stderr()
@@ -132,3 +132,33 @@ def test_the_example_config_run_here_is_found_by_ctl_and_its_loop_time_is_not_ne
         assert out.stdout.startswith("status: running, episode ")
         d.terminate()
         assert d.proc.returncode == 0, d.stderr()
+
+
+# the server thread's accept() meets a bug: the daemon must not drive on with nobody able to stop it
+BROKEN_ACCEPT = """
+import sys
+from robotctl.daemon.control import ControlServer
+def broken(self):
+    raise RuntimeError("injected")
+ControlServer._accept = broken
+from robotctl.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_a_dead_control_thread_stops_the_robot_and_fails_the_daemon(tmp_path):
+    with Daemon(tmp_path, FAST, entry=("-c", BROKEN_ACCEPT)) as d:
+        d.wait_ready()
+        d.wait_for("an episode", lambda: len(d.episodes()) >= 1, 30)
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+            s.connect(str(d.socket))  # queued; the thread dies accepting it
+            t0 = time.monotonic()
+            d.proc.wait(30)
+        assert time.monotonic() - t0 < 2.0
+        assert d.proc.returncode == 1
+        err = d.stderr()
+        assert "the server thread failed: RuntimeError('injected')" in err  # with its traceback
+        assert err.strip().splitlines()[-1] == (
+            f"robotctl run: error: {d.socket}: the control socket failed: "
+            "RuntimeError('injected'); motors stopped, store flushed, checkpoint written")
+    assert d.episodes()[-1]["outcome"] == "interrupted"  # the episode it was in is kept

@@ -74,6 +74,8 @@ COMMANDS = ("status", "pause", "resume", "stop", "reset-done", "snapshot", "epis
 MAX_LINE = 4096  # bytes; a longer request is refused
 MAX_ANSWER = 16 * 1024 * 1024  # bytes; request() refuses a longer answer
 MAX_CLIENTS = 16  # connections served at once; one more is answered "busy" and closed
+BACKLOG = 64  # connections the kernel queues before the server thread accepts them
+CONNECT_RETRY_S = 0.02  # request() tries a full backlog again after this long
 FD_HEADROOM = 16  # file descriptors a client may not take: the rest of the daemon needs them
 REQUEST_TIMEOUT_S = 5.0  # from a request's first byte until its answer was taken
 IDLE_TIMEOUT_S = 60.0  # a connection between requests
@@ -156,7 +158,7 @@ class ControlServer:
                 raise ControlError(
                     f"{self.path}: socket has mode {stat.S_IMODE(st.st_mode):o} owner "
                     f"{st.st_uid}, expected mode {mode:o} owner {os.geteuid()}; refusing it")
-            self._sock.listen(MAX_CLIENTS)
+            self._sock.listen(BACKLOG)
             self._sock.setblocking(False)
         except OSError as e:
             self._sock.close()
@@ -328,9 +330,11 @@ class ControlServer:
         client.inbox += data
 
     def _work(self, client: _Client) -> None:
-        """Answer the client's complete lines one at a time, each after the last was taken."""
+        """Send what the client was answered; then answer one complete line of its, at most,
+        so that a client with many requests queued waits its turn behind the others."""
         if client.sock not in self._clients:
             return
+        answered = False
         while True:
             if client.outbox:
                 try:
@@ -349,8 +353,11 @@ class ControlServer:
                 self._drop(client)
                 return
             if b"\n" in client.inbox:
+                if answered:
+                    break
                 line, client.inbox = client.inbox.split(b"\n", 1)
                 client.outbox += self._answer(line)
+                answered = True
             elif len(client.inbox) > MAX_LINE:
                 client.outbox += _encode({"ok": False,
                                           "error": f"request longer than {MAX_LINE} bytes"})
@@ -360,9 +367,10 @@ class ControlServer:
                 return
             else:
                 break
-        # wait for the client to take its answer before reading its next request
-        self._sel.modify(client.sock,
-                         selectors.EVENT_WRITE if client.outbox else selectors.EVENT_READ)
+        # read the next request only once every answer was taken and every line answered
+        # (a writable client with a line left comes back on the next round at once)
+        waiting = client.outbox or b"\n" in client.inbox
+        self._sel.modify(client.sock, selectors.EVENT_WRITE if waiting else selectors.EVENT_READ)
 
     def _expire(self, client: _Client) -> None:
         if client.inbox and not client.outbox:  # a line never finished: say why it is closed
@@ -430,6 +438,19 @@ def encode_request(command: str, **fields: Any) -> bytes:
     return line
 
 
+def _connect(s: socket.socket, path: Path, deadline: float) -> None:
+    """Connect before ``deadline``; a full backlog (a flood of other clients) is tried again."""
+    while True:
+        s.settimeout(max(1e-3, deadline - time.monotonic()))
+        try:
+            s.connect(str(path))
+            return
+        except BlockingIOError:  # EAGAIN: the daemon's backlog is full for now
+            if time.monotonic() + CONNECT_RETRY_S >= deadline:
+                raise TimeoutError from None
+            time.sleep(CONNECT_RETRY_S)
+
+
 def request(path: Path, command: str, *, timeout_s: float = 5.0, **fields: Any) -> dict[str, Any]:
     """Send ``command`` (with ``fields``, e.g. ``since=10``) to the daemon at ``path`` and
     return its answer.
@@ -453,8 +474,7 @@ def request(path: Path, command: str, *, timeout_s: float = 5.0, **fields: Any) 
     data = bytearray()
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
         try:
-            s.settimeout(timeout_s)
-            s.connect(str(path))
+            _connect(s, path, deadline)
             s.settimeout(max(1e-3, deadline - time.monotonic()))
             s.sendall(line)
             while b"\n" not in data:
