@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from types import SimpleNamespace
 
 import pytest
 
@@ -158,6 +159,23 @@ def test_a_failed_control_socket_unwinds_the_control_thread_at_once():
     with pytest.raises(ControlFailed, match="the control socket failed: RuntimeError"):
         live._sleep(30)  # a wait between episodes or for a reset
     assert time.monotonic() - t0 < 1.0
+
+
+def test_the_loop_time_is_what_the_step_measured_beyond_its_moves():
+    live = LiveRun(LoopConfig(action_time_s=0.5, settle_time_s=0.1))
+    motion = SimpleNamespace(moved_s=10.0)
+    run = SimpleNamespace(env=SimpleNamespace(motion=motion))
+    live._moved_s = motion.moved_s
+    stages = {"policy": 0.004, "capture": 0.003, "observe": 0.003}
+
+    def step(act_s: float, moved_s: float) -> float:
+        motion.moved_s += moved_s
+        return live._loop_s(SimpleNamespace(timings={**stages, "act": act_s}), run)
+
+    assert step(0.65, 0.5) == pytest.approx(0.06)  # 50 ms of the action beyond move and settle
+    assert step(0.95, 0.8) == pytest.approx(0.06)  # a longer measured move is not loop time
+    # a realtime simulator took the time between steps out of this hold: never negative
+    assert step(0.45, 0.5) == pytest.approx(0.01)
 
 
 class FakeDaemon:

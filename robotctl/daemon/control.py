@@ -10,7 +10,16 @@ Protocol (one request per line, one answer per line, several per connection)::
     <- {"ok": false, "command": "reset-done", "error": "not waiting for a reset"}
 
 Commands: :data:`COMMANDS`. The answer is the daemon's, made after it acted (a client shows it,
-never its own guess). A request is at most :data:`MAX_LINE` bytes; an answer may be longer.
+never its own guess). A request is at most :data:`MAX_LINE` bytes; an answer may be longer (a
+client may refuse one over :data:`MAX_ANSWER`). Errors are answers too, one line each::
+
+    <- {"ok": false, "error": "request longer than 4096 bytes"}        (then closed)
+    <- {"ok": false, "error": "request nested too deeply"}
+    <- {"ok": false, "error": "request not completed within 5 s"}      (then closed)
+    <- {"ok": false, "error": "busy: too many connections, try again later"}   (then closed)
+
+Clients are served side by side, each bounded (see :class:`ControlServer`): one that never
+reads its answers, never ends its line or opens a thousand connections delays nobody else.
 
 What ``robotctl view`` asks (read-only; nothing here moves the robot)::
 

@@ -12,6 +12,11 @@ Two threads meet here:
 * the **server thread** calls :meth:`LiveRun.handle` for every request. It reads the status under
   a lock the control thread holds only to update a dict, sets events, and encodes the view
   feed's latest step when a view asks (``snapshot``). It never makes the control thread wait.
+  Should it die, :meth:`LiveRun.fail` makes the control thread raise :class:`ControlFailed` at
+  its next step or wait: the robot stops rather than drive on with nobody able to stop it.
+
+The status's loop latency (``last_loop_ms``, ``loop_p99_ms``) is a step's own time: its stages
+but the action, plus whatever the action took beyond its measured moves and settling; >= 0.
 """
 
 from __future__ import annotations
