@@ -27,13 +27,6 @@ EXAMPLE = "robotctl ctl status --config /etc/robotctl/robotctl.toml"
 SYSTEMD_RUNTIME = Path("/run/robotctl")  # the service's RuntimeDirectory=robotctl
 
 
-def default_socket() -> Path:
-    """``$RUNTIME_DIRECTORY/robotctl.sock``, else systemd's /run/robotctl/robotctl.sock
-    (``robotctl view``'s default)."""
-    runtime = os.environ.get("RUNTIME_DIRECTORY", str(SYSTEMD_RUNTIME)).split(":")[0]
-    return Path(runtime) / "robotctl.sock"
-
-
 def candidates(config: Path | None, environ: dict[str, str]) -> list[Path]:
     """The sockets to try, in order (see the module docstring); ConfigError for a bad config."""
     cfg = load_config(config) if config is not None else RunConfig()

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from robotctl.common.progress import Progress
 from robotctl.daemon.control import ControlServer
-from robotctl.daemon.live import LiveRun, StopRequested
-from robotctl.errors import ConfigError
+from robotctl.daemon.live import ControlFailed, LiveRun, StopRequested
+from robotctl.errors import ConfigError, ControlError
 from robotctl.learners import LEARNERS
 from robotctl.loop.controller import EpisodeResult
 from robotctl.plots import learning_curve
@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
             if args.socket is None:
                 out.mkdir(parents=True, exist_ok=True)
             stack.enter_context(ControlServer(path, mode=config.daemon.socket_mode,
-                                              handle=live.handle))
+                                              handle=live.handle, on_failure=live.fail))
             print(f"control socket {path}: watch with: robotctl view --socket {path}",
                   file=sys.stderr, flush=True)
         for learner, (folder, cfg) in runs.items():
@@ -162,6 +162,9 @@ def run(args: argparse.Namespace) -> int:
                           f"{folder} keeps the finished episodes (--resume continues)",
                           file=sys.stderr)
                     return 0
+                except ControlFailed as e:
+                    raise ControlError(f"{path}: {e}; motors stopped, {folder} keeps the "
+                                       "finished episodes (--resume continues)") from e
                 finally:
                     if live is not None:
                         live.attach(None)

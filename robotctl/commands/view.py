@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import sys
 from pathlib import Path
 
-from robotctl.commands.ctl import default_socket
+from robotctl.commands.ctl import candidates
 
 HELP = ("serve a live view of a running daemon in the browser: the camera with the classified "
         "colours, the value surface, the learning curve, pause/resume/reset-done/stop")
@@ -23,8 +24,11 @@ INSTALL = "pip install -e '.[view]'"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--socket", type=Path, default=None,
-                   help="the daemon's control socket (default $RUNTIME_DIRECTORY/robotctl.sock "
-                   "or /run/robotctl/robotctl.sock; robotctl sim --view prints its own)")
+                   help="the daemon's control socket (default: found as robotctl ctl finds it, "
+                   "from --config or where robotctl run puts it; robotctl sim --view prints "
+                   "its own)")
+    p.add_argument("--config", type=Path, default=None, metavar="FILE",
+                   help="the daemon's config, whose [daemon] table names its socket")
     p.add_argument("--port", type=int, default=DEFAULT_PORT,
                    help=f"TCP port (default {DEFAULT_PORT}; 0 picks a free one)")
     p.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
@@ -49,7 +53,10 @@ def run(args: argparse.Namespace) -> int:
         print(line, flush=True)
 
     try:
-        asyncio.run(serve(args.socket or default_socket(), bind=bind, port=args.port,
+        # where a daemon is, else where one would be: the view waits for it (unreachable)
+        looked = candidates(args.config, dict(os.environ))
+        socket = args.socket or next((p for p in looked if p.exists()), looked[0])
+        asyncio.run(serve(socket, bind=bind, port=args.port,
                           announce=announce))
     except KeyboardInterrupt:
         print("robotctl view: stopped (the robot goes on)", file=sys.stderr)
