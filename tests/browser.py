@@ -224,6 +224,17 @@ class Chromium:
             await self.call("Input.dispatchMouseEvent", type=kind, x=box[0], y=box[1],
                             button="left" if kind != "mouseMoved" else "none", clickCount=1)
 
+    async def set_viewport(self, width: int, height: int, *, mobile: bool = False) -> None:
+        """Lay the page out for a ``width`` x ``height`` CSS-pixel screen (``mobile``: a phone's
+        viewport rules); waits until the page has been laid out and painted at that size."""
+        self.width, self.height = width, height
+        await self.call("Emulation.setDeviceMetricsOverride", width=width, height=height,
+                        deviceScaleFactor=1, mobile=mobile)
+        await self.wait_js(f"innerWidth === {width} && innerHeight === {height} && new Promise("
+                           "r => requestAnimationFrame(() => requestAnimationFrame(() => "
+                           "r(true))))",
+                           what=f"a {width} x {height} layout")
+
     async def screenshot(self) -> bytes:
         """The page as PNG bytes (viewport size, device pixels = CSS pixels)."""
         result = await self.call("Page.captureScreenshot", format="png")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import json
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -31,6 +32,20 @@ action_time_s = 0.5
 steps_per_episode = 400
 """
 MARK_BGR = (255, 229, 0)  # the page's centroid marker, #00e5ff
+LAPTOP = (1280, 800)  # CSS pixels: the page must fit it with Pause and Stop in sight
+PHONE = (390, 844)  # a phone held upright
+LAYOUT = """(() => {
+  const box = (e) => {
+    const r = e.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; };
+  const shown = (id) => {
+    const e = document.getElementById(id); return e.offsetParent ? box(e) : null; };
+  return {scroll: document.documentElement.scrollWidth, width: innerWidth, height: innerHeight,
+          buttons: {pause: shown('btn-pause'), resume: shown('btn-resume'), stop: shown('btn-stop'),
+                    reset: shown('btn-reset')},
+          panels: [...document.querySelectorAll('header, .banner, .panel, canvas')]
+            .filter(e => e.offsetParent || e.tagName === 'HEADER')
+            .map(e => [e.id || e.tagName, box(e)])};
+})()"""
 
 
 def ctl_status(d: Daemon, capsys) -> dict:
@@ -70,8 +85,31 @@ def test_the_page_shows_the_robot_and_its_buttons_act_through_the_daemon(tmp_pat
               f"screenshot {tmp_path / 'view.png'}")
 
 
+async def check_layout(page: Chromium, size: tuple[int, int], shot: Path, *,
+                       buttons_in_sight: bool) -> dict:
+    """Lay the page out at ``size``; no sideways scroll, every panel and canvas inside the
+    width, and (``buttons_in_sight``) every shown button inside the viewport without scrolling.
+    Saves a screenshot to ``shot``."""
+    await page.set_viewport(*size, mobile=size == PHONE)
+    assert await page.js("scrollY") == 0
+    layout = await page.js(LAYOUT)
+    shot.write_bytes(await page.screenshot())
+    w, h = layout["width"], layout["height"]
+    assert (w, h) == size, layout
+    assert layout["scroll"] <= w, f"{size}: the page is {layout['scroll']} px wide: it scrolls"
+    for name, (left, _, right, _) in layout["panels"]:
+        assert left >= 0 and right <= w, f"{size}: {name} spans {left:.0f}..{right:.0f} px"
+    if buttons_in_sight:
+        for name, b in layout["buttons"].items():
+            if name != "reset" or b is not None:
+                assert b is not None, f"{size}: no {name} button shown"
+                assert b[0] >= 0 and b[1] >= 0 and b[2] <= w and b[3] <= h, (
+                    f"{size}: {name} at {[round(v) for v in b]}, outside the {w} x {h} screen")
+    return layout
+
+
 async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> float:
-    async with Chromium(tmp_path / "chromium") as page:
+    async with Chromium(tmp_path / "chromium", width=LAPTOP[0], height=LAPTOP[1]) as page:
         await page.navigate(view.url)
         # -- the reset prompt appears, and its button answers it ----------------------------
         prompt = await page.wait_js("!document.getElementById('reset').hidden && "
@@ -79,7 +117,13 @@ async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> float:
                                     what="the reset prompt on the page")
         assert prompt == d.status()["waiting_reset"]
         assert prompt.startswith("episode 1: put the robot")
-        (tmp_path / "reset-prompt.png").write_bytes(await page.screenshot())
+        # -- laid out for a laptop (Pause, Stop and Reset done in sight) and for a phone ------
+        layout = await check_layout(page, LAPTOP, tmp_path / "reset-prompt.png",
+                                    buttons_in_sight=True)
+        assert layout["buttons"]["reset"] is not None
+        await check_layout(page, PHONE, tmp_path / "reset-prompt-phone.png",
+                           buttons_in_sight=False)
+        await page.set_viewport(*LAPTOP)
         await page.click("#btn-reset")
         answer = await page.wait_js("window.robotctlView.lastAnswer", what="an answer")
         assert answer["ok"] is True and answer["command"] == "reset-done", answer
@@ -152,6 +196,9 @@ async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> float:
         assert state.startswith("(") and explore.split()[0] in ("random", "greedy")
         assert await page.js("document.getElementById('daemon-link').textContent") == (
             "daemon: connected")
+        # -- running, without the prompt, at both sizes again -------------------------------
+        await check_layout(page, LAPTOP, tmp_path / "view-1280x800.png", buttons_in_sight=True)
+        await check_layout(page, PHONE, tmp_path / "view-390x844.png", buttons_in_sight=False)
         errors = [c for c in page.console if "Error" in c or "error" in c]
         assert not errors, errors
     return fps

@@ -254,6 +254,11 @@
   // ---- the learning curve ------------------------------------------------------------------
   function drawCurve() {
     const canvas = $("curve");
+    // drawn at the width it is shown (a phone's or a laptop's), not stretched from another
+    const shownW = Math.round(canvas.clientWidth);
+    const shownH = Math.round(canvas.clientHeight);
+    if (shownW > 0 && canvas.width !== shownW) canvas.width = shownW;
+    if (shownH > 0 && canvas.height !== shownH) canvas.height = shownH;
     const ctx = canvas.getContext("2d");
     const W = canvas.width;
     const H = canvas.height;
@@ -472,6 +477,7 @@
       c.height / 2);
     ctx.restore();
   })();
+  window.addEventListener("resize", drawCurve);
   drawCurve();
   poll();
   pollEpisodes();
