@@ -332,7 +332,8 @@ class Probe:
             time.sleep(0.01)
             for job in list(running):
                 rc = job["proc"].poll()
-                late = time.monotonic() - job["t0"] > self.timeout_s
+                limit = max(self.timeout_s, job["case"].timeout_s or 0)
+                late = time.monotonic() - job["t0"] > limit
                 if rc is None and not late:
                     continue
                 if rc is None:
@@ -378,8 +379,9 @@ def main(argv: list[str] | None = None) -> int:
                         "all config tables)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, metavar="N",
                    help="cases at once (default: one per core)")
-    p.add_argument("--timeout", type=float, default=20.0, metavar="S",
-                   help="seconds before a case counts as a hang and is killed (default 20)")
+    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="seconds before a case counts as a hang and is killed (default 10; a "
+                        "few heavy bases get more)")
     p.add_argument("--memory-gib", type=float, default=2.0, metavar="G",
                    help="address-space limit of each case, GiB (default 2)")
     p.add_argument("--spawn", action="store_true",

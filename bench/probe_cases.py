@@ -52,8 +52,9 @@ class Case:
         control: a valid base invocation: clean means exit 0 within the time limit.
         peer: a fake control socket at ``peer.sock`` answering ``junk``, ``endless``, ``deep``
             (deeply nested JSON) or ``silent`` (never).
-        keeps: files outside the case's own writes that must be unchanged afterwards (planted
-            symlinks' targets), or ``run.db`` tables whose row counts must not fall.
+        keeps: files that must be unchanged afterwards (a planted symlink's target), or
+            ``db:PATH``: a run store whose rows must all still be there.
+        timeout_s: the time limit if longer than the probe's (a heavy base), s.
     """
 
     group: str
@@ -64,6 +65,7 @@ class Case:
     control: bool = False
     peer: str | None = None
     keeps: tuple[str, ...] = ()
+    timeout_s: float | None = None
 
 
 # -- the tiny valid config every config case starts from ---------------------------------------
@@ -86,7 +88,14 @@ TABLE_FLAGS = {
     "tabular": ["--task", "corridor", "--learner", "tabular"],
 }
 DAEMON_CONFIG = {**BASE_CONFIG, "daemon": {"run_dir": "run", "socket": "ctl.sock"}}
-ZERO_OK = {"run.seed", "run.eval_episodes", "explore.decay_episodes", "upa.dynamic"}
+# a valid reward table (dotted keys), so that one nonsense key is the only thing wrong
+REWARD = {"reward.positive": "near < theta_plus", "reward.negative": "near > theta_minus",
+          "reward.estimators": {"near": {"sensor": "ir", "kind": "maximum"}},
+          "reward.parameters": {"theta_plus": 0.04, "theta_minus": 0.94}}
+# seconds before a case of this group (or config table) counts as a hang, beyond --timeout
+TIMEOUTS = {"experiment obstacle-avoidance": 40.0, "experiment wall-following": 25.0,
+            "corridor": 15.0}
+ZERO_OK = {"run.seed", "run.eval_episodes", "explore.decay_episodes", "wirefit.replay"}
 FREE_TEXT = {"daemon.run_dir", "daemon.socket"}  # any string names a file
 
 
@@ -164,7 +173,9 @@ def _values(key: str, kind: object) -> list[tuple[str, object]]:
     if origin is tuple:
         inner = args[0]
         n = 1 if args[-1] is Ellipsis else len(args)
-        out = [("'x'", "x"), ("[]", [])]
+        out = [("'x'", "x")]
+        if inner in (int, float):  # an empty list of strings (no masks, no goal) may be meant
+            out.append(("[]", []))
         if inner is float:
             out += [("[nan...]", [math.nan] * n), ("[1e300...]", [1e300] * n)]
         elif inner is int:
@@ -187,22 +198,27 @@ def config_cases() -> list[Case]:
             data.setdefault(table, {})[rest] = value
             if table == "upa":
                 data["upa"].setdefault("dynamic", True)
-            cases.append(_config_case(table, f"{key}={label}", data, rest.split(".")[-1]))
+            if rest.startswith("reward.") and rest != "reward.estimators":
+                data[table].update(REWARD)  # the rest of a valid reward table
+                data[table][rest] = value
+            names = (rest.split(".")[-1], *([value] if isinstance(value, str) else []))
+            cases.append(_config_case(table, f"{key}={label}", data, names))
     for table in tables:
         data = {t: dict(v) for t, v in BASE_CONFIG.items()}
         data.setdefault(table, {})["bogus_key"] = 1
-        cases.append(_config_case(table, f"{table}.bogus_key", data, "bogus_key"))
+        cases.append(_config_case(table, f"{table}.bogus_key", data, ("bogus_key",)))
     data = {**BASE_CONFIG, "bogus_table": {"x": 1}}
-    cases.append(_config_case("run", "[bogus_table]", data, "bogus_table"))
+    cases.append(_config_case("run", "[bogus_table]", data, ("bogus_table",)))
     return cases
 
 
-def _config_case(table: str, name: str, data: dict, leaf: str) -> Case:
+def _config_case(table: str, name: str, data: dict, names: tuple[str, ...]) -> Case:
     if table == "daemon":
         argv = ["run", "--config", "c.toml"]
     else:
         argv = ["sim", "--config", "c.toml", "--out", "out", *TABLE_FLAGS.get(table, [])]
-    return Case(f"config [{table}]", name, argv, (leaf,), {"c.toml": toml(data)})
+    return Case(f"config [{table}]", name, argv, names, {"c.toml": toml(data)},
+                timeout_s=TIMEOUTS.get(table))
 
 
 # -- the commands ------------------------------------------------------------------------------
@@ -231,7 +247,7 @@ BASES: dict[str, tuple[list[str] | None, dict[str, object]]] = {
     "ctl": (None, {}),
     "view": (None, {}),
     "profile": (["profile", "--config", "c.toml", "--seconds", "0.5", "--json", "p.json"],
-                {"c.toml": TINY}),
+                {"c.toml": "[centre]\nsteps_per_episode = 20\n"}),
     "calibrate": (["calibrate", "--image", "img.png", "--rect", "red=8,8,16,16", "--out",
                    "c.npz"], {"img.png": _image()}),
     "plot value": (["plot", "value", "--checkpoint", "run/checkpoint.npz", "--state", "0.3,0.6",
@@ -281,9 +297,10 @@ TEXT = {
     "--mask": ["red=missing.png", "red=."], "--scheduler": ["nonsense"],
 }
 INPUTS = {"--config", "--rf-params", "--data", "--params", "--checkpoint", "--supervisor",
-          "--image", "summaries", "results", "--learn"}
+          "--image", "summaries", "results"}
 OUTPUTS = {"--out", "--json", "--png", "--plot", "--record"}
-RUN_DIRS = {"sim", "record", "experiment wall-following", "experiment obstacle-avoidance"}
+RUN_DIRS = {"sim", "record", "teleop", "experiment wall-following",
+            "experiment obstacle-avoidance"}
 
 
 def _commands() -> dict[str, argparse.ArgumentParser]:
@@ -322,7 +339,8 @@ def command_cases() -> list[Case]:
     for command, parser in _commands().items():
         base, files = BASES[command]
         if base is not None:
-            cases.append(Case(command, "base (must succeed)", base, files=files, control=True))
+            cases.append(Case(command, "base (must succeed)", base, files=files, control=True,
+                              timeout_s=TIMEOUTS.get(command)))
         argv0 = base if base is not None else MINIMAL[command]
         for action in parser._actions:
             if isinstance(action, argparse._HelpAction) or action.nargs == 0:
@@ -346,8 +364,8 @@ def command_cases() -> list[Case]:
                     values.append("0")
                 cases += [case(v, v) for v in values]
             elif option in INPUTS or (command == "ctl" and option == "--socket"):
-                cases += _path_inputs(case, empty_ok=option == "--config")
-            elif option == "--out" and command in RUN_DIRS:  # a folder: a file is the nonsense
+                cases += _path_inputs(case, empty_ok=option in ("--config", "--params"))
+            elif option in ("--out", "--learn") and command in RUN_DIRS:  # a file is nonsense
                 cases += [case("a file", "afile", {"afile": "text"}),
                           case("under a file", "afile/x", {"afile": "text"})]
             elif option in OUTPUTS:
@@ -363,7 +381,7 @@ def _variant(command: str, argv0: list[str], files: dict, option: str, names: tu
     """``argv0`` with ``option`` (or its positional) set to ``value``; ``extra`` files."""
     argv = _positional(argv0, value, command) if positional else _with(argv0, option, value)
     return Case(command, f"{option}={label}", argv, (*names, value) if value else names,
-                {**files, **(extra or {})})
+                {**files, **(extra or {})}, timeout_s=TIMEOUTS.get(command))
 
 
 def _path_inputs(case, *, empty_ok: bool) -> list[Case]:
