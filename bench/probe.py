@@ -36,6 +36,7 @@ import atexit
 import contextlib
 import importlib
 import json
+import logging
 import os
 import resource
 import signal
@@ -105,6 +106,11 @@ def _child(argv: list[str], work: Path, out: Path, err: Path, memory_bytes: int)
             new = os.open(path, flags, 0o644)
             os.dup2(new, fd)
             os.close(new)
+        # the interpreter's own streams and logging, whatever the probe's caller had put there
+        sys.stdin = open(0, closefd=False)  # noqa: SIM115
+        sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115
+        sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
+        logging.root.handlers.clear()
         _limit(memory_bytes)
         from robotctl import cli
 
