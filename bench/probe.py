@@ -223,6 +223,15 @@ def _kept(key: str, work: Path) -> object:
     return p.read_bytes() if p.exists() else None
 
 
+def _cpu_seconds(pid: int) -> float | None:
+    """CPU seconds (user + system) process ``pid`` has used so far; None if unknown."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _error_line(stderr: str) -> tuple[list[str], bool]:
     """stderr's lines without argparse's usage block; whether there was one."""
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
@@ -236,11 +245,12 @@ def _error_line(stderr: str) -> tuple[list[str], bool]:
 
 
 def judge(case, rc: int | None, seconds: float, stderr: str, written: list[str],
-          lost: list[str]) -> list[str]:
-    """Why the outcome is not clean (empty: clean)."""
+          lost: list[str], cpu: float | None = None) -> list[str]:
+    """Why the outcome is not clean (empty: clean); ``cpu``: a hang's CPU seconds."""
     reasons = []
     if rc is None:
-        return [f"hang (killed after {seconds:.0f} s)"]
+        busy = "" if cpu is None else f", {cpu:.1f} s of CPU"
+        return [f"hang (killed after {seconds:.0f} s{busy})"]
     if "Traceback (most recent call last)" in stderr:
         reasons.append("traceback")
     if rc < 0:
@@ -305,7 +315,7 @@ class Probe:
         return {"case": case, "home": home, "proc": proc, "t0": time.monotonic(),
                 "before": before, "kept": kept, "peer": peer}
 
-    def _finish(self, job: dict, rc: int | None) -> Outcome:
+    def _finish(self, job: dict, rc: int | None, cpu: float | None = None) -> Outcome:
         case, home = job["case"], job["home"]
         seconds = time.monotonic() - job["t0"]
         with contextlib.suppress(ProcessLookupError, PermissionError):
@@ -326,28 +336,39 @@ class Probe:
             elif now != v:
                 lost.append(f"{k} changed")
         stderr = (home / "stderr").read_text(errors="replace")
-        reasons = judge(case, rc, seconds, stderr, written, lost)
+        reasons = judge(case, rc, seconds, stderr, written, lost, cpu)
         return Outcome(rc, round(seconds, 2), stderr[-2000:], reasons)
 
     def run(self, cases: list, on_done) -> None:
         """Run every case; ``on_done(case, outcome)`` as each ends."""
-        pending, running = list(cases), []
-        while pending or running:
+        pending, running, again = [(c, 1.0) for c in cases], [], []
+        while pending or running or again:
+            if not pending and not running:  # the starved ones, once more, with twice the time
+                pending, again = again, []
             while pending and len(running) < self.jobs:
-                running.append(self._start(pending.pop(0)))
+                case, stretch = pending.pop(0)
+                running.append({**self._start(case), "stretch": stretch})
             time.sleep(0.01)
             for job in list(running):
                 rc = job["proc"].poll()
-                limit = max(self.timeout_s, job["case"].timeout_s or 0)
+                limit = max(self.timeout_s, job["case"].timeout_s or 0) * job["stretch"]
                 late = time.monotonic() - job["t0"] > limit
                 if rc is None and not late:
                     continue
+                cpu = None
                 if rc is None:
+                    cpu = _cpu_seconds(job["proc"].pid)
                     job["proc"].kill()
                     while job["proc"].poll() is None:
                         time.sleep(0.01)
                 running.remove(job)
-                on_done(job["case"], self._finish(job, rc))
+                outcome = self._finish(job, rc, cpu)
+                if rc is None and job["stretch"] == 1.0 and cpu is not None and cpu < limit / 4:
+                    # it barely ran: a machine shared with others starved it, or it waits; a
+                    # second try tells which, so that a loaded machine does not invent hangs
+                    again.append((job["case"], 2.0))
+                    continue
+                on_done(job["case"], outcome)
 
     def prepare(self) -> None:
         """The shared fixtures, once: a run, recorded data, an evaluation."""

@@ -18,6 +18,10 @@ USAGE = ("usage: robotctl sim [-h] [--task {centre}]\n                    [--epi
          "robotctl sim: error: argument --episodes: invalid int value: 'x'\n")
 
 
+# a command that runs for ever, asleep between reads: next to no CPU, as a blocked one
+FOREVER = ["sensors", "--driver", "sim://centre?seed=0", "--rate", "0.1"]  # until Ctrl-C
+
+
 def case(**kw) -> Case:
     return Case(**{"group": "sim", "name": "n", "argv": ["sim"], "names": ("action_time_s",),
                    **kw})
@@ -30,6 +34,8 @@ def test_the_verdicts():
     assert judge(case(names=("--episodes",)), 2, 0.1, USAGE, [], []) == []
     assert judge(case(), 0, 0.1, "", [], []) == ["accepted (exit 0)"]
     assert judge(case(), None, 10.0, "", [], []) == ["hang (killed after 10 s)"]
+    assert judge(case(), None, 10.0, "", [], [], 9.5) == [
+        "hang (killed after 10 s, 9.5 s of CPU)"]
     tb = "Traceback (most recent call last):\n  File x\nOverflowError: no\n"
     assert judge(case(), 1, 0.1, tb, [], [])[:2] == ["traceback", "lines (3 stderr lines)"]
     assert "unnamed" in judge(case(names=("settle_time_s",)), 1, 0.1, REFUSED, [], [])
@@ -70,27 +76,30 @@ def _tiny(extra: str) -> dict:
 def test_real_cases_in_forks(tmp_path):
     nan = case(name="nan", argv=["sim", "--config", "c.toml", "--out", "out"],
                files=_tiny("[loop]\naction_time_s = nan\n"))
-    forever = case(name="forever", argv=["sensors", "--driver", "sim://centre?seed=0"],
-                   names=("--seconds",))
+    forever = case(name="forever", argv=FOREVER, names=("--seconds",))
     base = case(name="base", argv=["sim", "--config", "c.toml", "--out", "out"],
                 files=_tiny(""), control=True, timeout_s=120.0)  # its own, longer limit
     t0 = time.monotonic()
     out = _run(tmp_path, [nan, forever, base], timeout_s=4.0)
     assert out["nan"].reasons == [] and out["nan"].rc == 1, out["nan"]
-    assert out["forever"].reasons == ["hang (killed after 4 s)"], out["forever"]
+    # a command that waits for ever is killed at the limit, and again at twice the limit: it
+    # used little CPU, so the first time might have been a starved machine
+    (why,) = out["forever"].reasons
+    assert why.startswith("hang (killed after 8 s, ") and why.endswith(" s of CPU)"), why
     assert out["forever"].rc is None
     assert out["base"].reasons == [] and out["base"].rc == 0, out["base"]
-    assert time.monotonic() - t0 < 60
+    assert 12 <= time.monotonic() - t0 < 90
 
 
 def test_fresh_interpreters_give_the_same_verdicts(tmp_path):
     nan = case(name="nan", argv=["sim", "--config", "c.toml", "--out", "out"],
                files=_tiny("[loop]\naction_time_s = nan\n"))
-    forever = case(name="forever", argv=["sensors", "--driver", "sim://centre?seed=0"],
-                   names=("--seconds",))
-    out = _run(tmp_path, [nan, forever], timeout_s=8.0, spawn=True)
+    forever = case(name="forever", argv=FOREVER, names=("--seconds",))
+    out = _run(tmp_path, [nan, forever], timeout_s=6.0, spawn=True)
     assert out["nan"].reasons == [] and out["nan"].rc == 1, out["nan"]
-    assert out["forever"].reasons == ["hang (killed after 8 s)"], out["forever"]
+    # at 6 s, or at 12 s if its imports took less than a quarter of the first 6 s
+    assert out["forever"].reasons[0].startswith("hang (killed after "), out["forever"]
+    assert out["forever"].rc is None
 
 
 def test_what_a_case_wrote_and_what_it_lost(tmp_path):
