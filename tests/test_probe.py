@@ -18,8 +18,11 @@ USAGE = ("usage: robotctl sim [-h] [--task {centre}]\n                    [--epi
          "robotctl sim: error: argument --episodes: invalid int value: 'x'\n")
 
 
-# a command that runs for ever, asleep between reads: next to no CPU, as a blocked one
-FOREVER = ["sensors", "--driver", "sim://centre?seed=0", "--rate", "0.1"]  # until Ctrl-C
+# a daemon that waits for ever for a person to put the robot back: next to no CPU, as a blocked
+# command uses
+FOREVER = ["run", "--config", "c.toml", "--confirm-resets"]
+DAEMON = {"c.toml": toml({"run": {"episodes": 1, "eval_episodes": 0},
+                          "daemon": {"run_dir": "run", "socket": "ctl.sock"}})}
 
 
 def case(**kw) -> Case:
@@ -76,7 +79,7 @@ def _tiny(extra: str) -> dict:
 def test_real_cases_in_forks(tmp_path):
     nan = case(name="nan", argv=["sim", "--config", "c.toml", "--out", "out"],
                files=_tiny("[loop]\naction_time_s = nan\n"))
-    forever = case(name="forever", argv=FOREVER, names=("--seconds",))
+    forever = case(name="forever", argv=FOREVER, names=("--config",), files=DAEMON)
     base = case(name="base", argv=["sim", "--config", "c.toml", "--out", "out"],
                 files=_tiny(""), control=True, timeout_s=120.0)  # its own, longer limit
     t0 = time.monotonic()
@@ -94,7 +97,7 @@ def test_real_cases_in_forks(tmp_path):
 def test_fresh_interpreters_give_the_same_verdicts(tmp_path):
     nan = case(name="nan", argv=["sim", "--config", "c.toml", "--out", "out"],
                files=_tiny("[loop]\naction_time_s = nan\n"))
-    forever = case(name="forever", argv=FOREVER, names=("--seconds",))
+    forever = case(name="forever", argv=FOREVER, names=("--config",), files=DAEMON)
     out = _run(tmp_path, [nan, forever], timeout_s=6.0, spawn=True)
     assert out["nan"].reasons == [] and out["nan"].rc == 1, out["nan"]
     # at 6 s, or at 12 s if its imports took less than a quarter of the first 6 s
