@@ -109,7 +109,8 @@ async def check_layout(page: Chromium, size: tuple[int, int], shot: Path, *,
 
 
 async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> float:
-    async with Chromium(tmp_path / "chromium", width=LAPTOP[0], height=LAPTOP[1]) as page:
+    async with Chromium(tmp_path / "chromium") as page:
+        wide = (page.width, page.height)  # the camera canvas at its own size: 1 px per pixel
         await page.navigate(view.url)
         # -- the reset prompt appears, and its button answers it ----------------------------
         prompt = await page.wait_js("!document.getElementById('reset').hidden && "
@@ -123,7 +124,7 @@ async def _drive(d: Daemon, view: ViewProcess, tmp_path, capsys) -> float:
         assert layout["buttons"]["reset"] is not None
         await check_layout(page, PHONE, tmp_path / "reset-prompt-phone.png",
                            buttons_in_sight=False)
-        await page.set_viewport(*LAPTOP)
+        await page.set_viewport(*wide)
         await page.click("#btn-reset")
         answer = await page.wait_js("window.robotctlView.lastAnswer", what="an answer")
         assert answer["ok"] is True and answer["command"] == "reset-done", answer
