@@ -1,4 +1,4 @@
-"""The README's screenshot of ``robotctl view``, from a real run: the README's two commands.
+"""docs/view.md's screenshot of ``robotctl view``, from a real run: the README's two commands.
 
 Runs ``robotctl sim --task centre --learner wirefit --episodes 300 --seed 0 --view`` (lockstep,
 so it learns in fast forward) and ``robotctl view`` against its socket, opens the page in
