@@ -26,14 +26,23 @@ def learn(learner, s, a, r, s2=(0.0, 0.0), done=False):
     learner.learn(Experience(np.array(s), np.array([a]), r, np.array(s2), done))
 
 
-def test_an_unfamiliar_situation_gets_a_random_action_and_the_select_unit():
+def test_greedy_is_an_argmax_even_where_no_unit_accepts_the_state():
+    p = RBFLearner(2, 1, seed=3).snapshot()
+    assert p.greedy(np.zeros(2)) == pytest.approx([0.0]), "no unit: straight on"
+    # two units far from (3, 3): neither accepts (activation ~ exp(-18 / 0.16)), the one
+    # select prefers (nearer) still gives its action, the same every time
+    far = one_unit(w_s=(2.0, 2.0), w_q=0.5, w_a=0.9)
+    far.w_s = np.vstack([far.w_s, [[-2.0, -2.0]]])
+    far.w_q, far.w_a = np.append(far.w_q, 0.5), np.append(far.w_a, 0.1)
+    p = far.snapshot()
+    assert not p.familiar(np.array([3.0, 3.0]))
+    assert [p.greedy(np.array([3.0, 3.0]))[0] for _ in range(5)] == pytest.approx([0.8] * 5)
+    assert p.greedy(np.array([-3.0, -3.0])) == pytest.approx([-0.8])
+
+
+def test_an_unfamiliar_situation_gets_the_select_unit():
     learner = RBFLearner(2, 1, seed=3)
     p = learner.snapshot()
-    a = p.greedy(np.zeros(2))
-    assert a.shape == (1,) and -1 <= a[0] <= 1 and a[0] != 0.0
-    assert p.greedy(np.zeros(2)) != a, "a fresh draw each time"
-    assert RBFLearner(2, 1, seed=3).snapshot().greedy(np.zeros(2)) == a, "seeded"
-    assert learner.snapshot().greedy(np.zeros(2)) != a, "each snapshot its own stream"
     assert p.q_max(np.zeros(2)) == 0.0
     # select adds {s, 0, a}; the update finds it (y = 1): Qmax(s' = 0) = 0 (the only unit)
     learn(learner, (0.2, 0.4), 0.6, 1.0)

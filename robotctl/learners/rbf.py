@@ -23,13 +23,13 @@ sigma^2)``), so a situation known only for its penalties gets a fresh unit and a
 action: that is how the seed's network leaves an action that bumps.
 
 The select rule across the frozen-policy design: a snapshot never changes the network, so its
-``greedy`` answers a situation no unit accepts with a uniform random action (from the
-snapshot's own stream, :func:`robotctl.common.seeding.generator` ``(seed, "learner", n)`` for the
-``n``-th snapshot, so a seed replays exactly; a checkpoint keeps ``n``, and the restored
-learner's first snapshot, the policy the saved one was executing, takes that number again, so a
-resumed run replays too), and :meth:`RBFLearner.learn` adds the select unit
-``{s, 0, a}`` with the executed action ``a`` before it applies the update (which then finds that
-unit) and reads ``Qmax(s')``.
+``greedy`` takes the argmax the seed's select takes, whether or not that unit accepts (issue 20:
+a greedy phase must not answer an unfamiliar situation with a random action, which caused about
+65 of 215 greedy-test bumps over seeds 0-4): the action of the unit with the highest select
+activation, and "straight on" (0, the middle of [0, 1]) with no unit at all. Random actions come
+only from the explorer. :meth:`RBFLearner.learn` adds the select unit ``{s, 0, a}`` with the
+executed action ``a`` (the explorer's, where the seed draws ``U[0, 1]``) before it applies the
+update (which then finds that unit) and reads ``Qmax(s')``.
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ import numpy as np
 
 from robotctl.common.atomic_files import save_npz
 from robotctl.common.checks import finite, require
-from robotctl.common.seeding import generator
 from robotctl.errors import CheckpointError
 from robotctl.learners.base import Experience, Learner, check_dims
 
@@ -93,14 +92,11 @@ def _to_unit(action: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
 
 
 class RBFPolicy:
-    """A frozen copy of the network; ``seed`` and ``index`` key the stream of its random
-    actions (drawn only when ``greedy`` meets a situation no unit accepts)."""
+    """A frozen copy of the network; deterministic (see the module docstring)."""
 
     def __init__(self, w_s: np.ndarray, w_q: np.ndarray, w_a: np.ndarray, sigma: float,
-                 accept: float, *, seed: int = 0, index: int = 0) -> None:
+                 accept: float) -> None:
         self.w_s, self.w_q, self.w_a, self.sigma, self.accept = w_s, w_q, w_a, sigma, accept
-        self.seed, self.index = seed, index
-        self._rng: np.random.Generator | None = None
 
     def selected(self, state: np.ndarray) -> tuple[int, float]:
         """``select``'s unit and its activation (the "q = 1" query); (-1, 0) with no unit."""
@@ -121,14 +117,12 @@ class RBFPolicy:
         return float(self.w_q[i]) if i >= 0 else 0.0
 
     def greedy(self, state: np.ndarray) -> np.ndarray:
-        """The selected unit's action in [-1, 1], shape (action_dim,); a uniform random one
-        when no unit accepts ``state`` (the seed's new unit, see the module docstring)."""
-        i, y = self.selected(state)
-        if y > self.accept:
-            return np.atleast_1d(2.0 * self.w_a[i] - 1.0)
-        if self._rng is None:
-            self._rng = generator(self.seed, "learner", self.index)
-        return self._rng.uniform(-1.0, 1.0, max(1, int(np.prod(self.w_a.shape[1:]))))
+        """The selected unit's action in [-1, 1], shape (action_dim,), whether or not it
+        accepts ``state``; 0 ("straight on") with no unit. Never random."""
+        i, _ = self.selected(state)
+        if i < 0:
+            return np.zeros(max(1, int(np.prod(self.w_a.shape[1:]))))
+        return np.atleast_1d(2.0 * self.w_a[i] - 1.0)
 
     def matched(self, state: np.ndarray, action01: np.ndarray) -> tuple[int, float]:
         """``update``'s unit for (state, action in [0, 1] of a unit's action shape) and its
@@ -165,7 +159,7 @@ class RBFLearner(Learner):
         action_dim: length of the action: 1 (the seed's steering, ``w_a`` of shape (n,)) or
             more (its arm's joint displacements, ``w_a`` of shape (n, action_dim)).
         config: constants; ``None`` uses the seed's.
-        seed: seed of the snapshots' random actions (see the module docstring).
+        seed: kept for the learner interface and checkpoints; the network draws nothing.
     """
 
     kind = "rbf"
@@ -179,7 +173,6 @@ class RBFLearner(Learner):
         self.w_s = np.zeros((0, state_dim))
         self.w_q = np.zeros(0)
         self.w_a = np.zeros((0, *self._action_shape))
-        self._snapshots = 0
 
     @property
     def units(self) -> int:
@@ -217,15 +210,14 @@ class RBFLearner(Learner):
             self.w_a[i] += cfg.eta_a * ((1.0 - a) - self.w_a[i])
 
     def snapshot(self) -> RBFPolicy:
-        """An independent frozen copy of the units, with the next stream of random actions."""
-        self._snapshots += 1
+        """An independent frozen copy of the units."""
         return RBFPolicy(self.w_s.copy(), self.w_q.copy(), self.w_a.copy(), self.config.sigma,
-                         self.config.accept, seed=self.seed, index=self._snapshots)
+                         self.config.accept)
 
     def save(self, path: Path, *, extra: dict | None = None) -> None:
         """Checkpoint the units."""
         meta = {"config": asdict(self.config), "state_dim": self.state_dim,
-                "action_dim": self.action_dim, "seed": self.seed, "snapshots": self._snapshots}
+                "action_dim": self.action_dim, "seed": self.seed}
         save_npz(path, self.kind, {"w_s": self.w_s, "w_q": self.w_q, "w_a": self.w_a}, meta,
                  extra)
 
@@ -236,7 +228,6 @@ class RBFLearner(Learner):
             learner = cls(meta["state_dim"], meta["action_dim"], RBFConfig(**meta["config"]),
                           meta["seed"])
             w_s, w_q, w_a = arrays["w_s"], arrays["w_q"], arrays["w_a"]
-            snapshots = int(meta.get("snapshots", 0))  # absent before it was kept
         except (KeyError, TypeError, ValueError) as e:
             raise CheckpointError(f"{where}: bad rbf checkpoint ({e!r})") from e
         n = len(w_q)
@@ -246,6 +237,4 @@ class RBFLearner(Learner):
                                   f"{learner.action_dim}-d action")
         learner.w_s, learner.w_q, learner.w_a = w_s.astype(float), w_q.astype(float), \
             w_a.astype(float)
-        # the next snapshot re-takes the number of the saved learner's last one (its weights)
-        learner._snapshots = max(0, snapshots - 1)
         return learner
