@@ -10,12 +10,14 @@ import pytest
 
 from drivers import DriverError, Sensors, open_driver
 from robotctl.errors import ConfigError
-from robotctl.experiments.khepera import acceptable
+from robotctl.experiments.khepera import acceptable, touching
 from robotctl.reward.expression import EstimatorSpec, RewardConfig
 from robotctl.runs.build import build, build_env, stored_config
 from robotctl.runs.config import RunConfig, RunSpec
 from robotctl.runs.store import RunStore
 from robotctl.tasks import ObstacleConfig, ObstacleTask, WallConfig, WallTask
+from robotctl.tasks.obstacle import INTEGRAL_RF, MAXIMUM_RF
+from robotctl.tasks.wall import WALL_RF
 from sim_backend.scenarios import SCENARIOS
 from sim_backend.sensors import KHEPERA_ANGLES_DEG
 
@@ -152,7 +154,7 @@ def reading(values):
 
 
 def test_obstacle_task_normalises_ir_and_rewards_by_its_rf():
-    t = ObstacleTask(ObstacleConfig())
+    t = ObstacleTask(ObstacleConfig(reward=INTEGRAL_RF))
     t.reset()
     far = t.observe({}, reading([0] * 8))
     assert far.state.shape == (8,) and far.reward == 1.0  # d(rho) = 0 < 0.2 (first step)
@@ -177,8 +179,33 @@ def test_an_rf_the_ir_ring_cannot_feed_is_refused_before_the_robot_moves(spec, m
         ObstacleTask(ObstacleConfig(reward=rf))
 
 
+def odometry_reading(values, xy):
+    return Sensors(time_s=0.0, proximity=tuple(values), odometry=(*xy, 0.0))
+
+
+def test_the_default_rfs_penalise_contact_the_robot_can_tell():
+    t = ObstacleTask(ObstacleConfig())
+    t.reset()
+    assert t.observe({}, odometry_reading([0] * 8, (0.0, 0.0))).reward == 1.0
+    free = t.observe({}, odometry_reading([0] * 8, (0.0195, 0.0)))
+    assert (free.reward, free.metrics["contact"]) == (1.0, 0.0), "19.5 of 20 mm: free"
+    stalled = t.observe({}, odometry_reading([0] * 8, (0.0305, 0.0)))
+    assert (stalled.reward, stalled.metrics["contact"]) == (-1.0, 1.0), "11 of 20 mm: blocked"
+    saturated = t.observe({}, odometry_reading([0, 0, 1003, 1003, 0, 0, 0, 0], (0.0505, 0.0)))
+    assert saturated.reward == -1.0
+    pressed = t.observe({}, odometry_reading([0, 0, 1003, 1003, 0, 0, 0, 0], (0.0505, 0.0)))
+    assert pressed.metrics["dnear"] == 0.0 and pressed.reward == -1.0, "the seed's tie: penalty"
+    w = WallTask(WallConfig())
+    w.reset()
+    assert w.observe({}, reading([0] * 5 + [500, 0, 0])).reward == 1.0
+    assert w.observe({}, reading([0] * 5 + [700, 0, 0])).reward == -1.0, "pressed: s6 > 0.65"
+    assert w.observe({}, reading([0] * 5 + [700, 0, 0])).reward == -1.0, "steady, still pressed"
+    assert w.observe({}, reading([0] * 5 + [400, 0, 0])).reward == 1.0, "|d s6| 0.29 < 0.3"
+    assert w.observe({}, reading([0] * 3 + [1010, 0, 500, 0, 0])).reward == -1.0, "contact"
+
+
 def test_wall_task_rf_watches_the_right_sensor():
-    t = WallTask(WallConfig())
+    t = WallTask(WallConfig(reward=WALL_RF))
     t.reset()
     assert t.observe({}, reading([0] * 5 + [500, 0, 0])).reward == 1.0
     assert t.observe({}, reading([0] * 5 + [520, 0, 0])).reward == 1.0   # |d s6| 0.02 < 0.05
@@ -210,7 +237,7 @@ def test_the_action_turns_on_the_spot_then_moves_forward():
 def test_obstacle_runs_through_build_without_a_camera_and_stores_its_rf(tmp_path):
     config = RunConfig(run=RunSpec(task="obstacle", learner="random", episodes=1,
                                    eval_episodes=0),
-                       obstacle=ObstacleConfig(steps_per_episode=5))
+                       obstacle=ObstacleConfig(steps_per_episode=5, reward=INTEGRAL_RF))
     with build(config, out=tmp_path / "run") as r:
         assert r.env.camera is None and r.env.classifier is None
         summary = r.execute()
@@ -234,3 +261,26 @@ def test_a_placement_replays_exactly_whatever_the_sleeps_before_it():
             d.stop()
             seen.append((d.pose, d.read().proximity))
         assert seen[0] == seen[1]
+
+
+@pytest.mark.parametrize("rf, rewarded", [(None, False), (MAXIMUM_RF, True)])
+def test_a_move_into_contact_is_penalised_never_rewarded(rf, rewarded):
+    """Straight on into the constrained arena's walls: the default RF penalises every move that
+    ends touching (or bumped), the seed's maximum RF rewards some of them (the tie it loses)."""
+    task = ObstacleConfig() if rf is None else ObstacleConfig(reward=rf)
+    config = RunConfig(run=RunSpec(task="obstacle", driver="sim://constrained?seed=0", seed=0),
+                       obstacle=task)
+    rewards = []
+    with build_env(config) as env:
+        sim = env.driver.simulation
+        for _ in range(4):
+            env.reset(options={"evaluation": True})
+            for _ in range(40):
+                bumps = sim.collisions
+                _, r, *_ = env.step(np.array([0.0]))
+                if sim.collisions > bumps or touching(sim):
+                    rewards.append(r)
+    assert len(rewards) >= 20, "the robot did reach the walls"
+    assert (1.0 in rewards) is rewarded, rewards
+    if not rewarded:
+        assert set(rewards) == {-1.0}

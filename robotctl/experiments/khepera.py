@@ -38,11 +38,15 @@ from robotctl.sweeps.executors import Executor, LocalExecutor
 from robotctl.sweeps.runner import Job, run_jobs
 from robotctl.tasks.obstacle import INTEGRAL_RF, MAXIMUM_RF, ObstacleConfig
 from robotctl.tasks.wall import WallConfig
+from sim_backend.driver import SimDriver
+from sim_backend.world import ROBOT_FILTER
 
 S6_ZERO = 0.05
 """Normalised right-sensor reading below which the wall is lost (nothing within ~45 mm)."""
 DS6_FACTOR = 1.5
 """How far above theta+ the test's mean |d s6| may be and still count as "near" it."""
+TOUCH_M = 0.001
+"""The robot is touching something when its body is this close to it, m."""
 STEPS_PER_EPISODE = 200
 WALL_TEST_SCENARIO = "circle"
 """Where the wall-following test runs: the seed's round wall (fig. 5.14, left)."""
@@ -60,6 +64,14 @@ def acceptable(collisions: int, s6: Sequence[float], ds6: Sequence[float],
     times ``theta_plus``."""
     return bool(collisions == 0 and min(s6) > S6_ZERO
                 and float(np.mean(ds6)) <= DS6_FACTOR * theta_plus)
+
+
+def touching(sim: SimDriver) -> bool:
+    """The simulated robot's body is within :data:`TOUCH_M` of a wall or an obstacle."""
+    w = sim.world
+    x, y, _ = w.pose
+    return w.space.point_query_nearest((x, y), w.robot.radius_m + TOUCH_M,
+                                       ROBOT_FILTER) is not None
 
 
 def _explore(episodes: int) -> ExploreConfig:

@@ -1,14 +1,22 @@
 """Khepera obstacle avoidance (seed 000, sec. 5): steer away from obstacles, never bump.
 
-A :class:`~robotctl.tasks.steering.SteeringTask`. The default RF uses the integral estimator
+A :class:`~robotctl.tasks.steering.SteeringTask`. The default RF, :data:`CONTACT_RF`, never
+rewards a move that touched something and penalises contact itself (``contact``: see
+:mod:`robotctl.tasks.steering`), with ``near = max_i s_i`` the nearest object::
+
+    -1 if contact or near > theta_minus;  else +1 if d(near) < theta_plus;  0 otherwise
+
+Seed 000's own RFs (the preset ``seed000``) are :data:`INTEGRAL_RF`, over the integral estimator
 ``rho = sum_{1..6} s_i + 2 sum_{7..8} s_i`` (rear sensors weigh double)::
 
     +1 if d(rho) < theta_plus;  -1 if rho > theta_minus;  0 otherwise   (reward has priority)
 
-:data:`MAXIMUM_RF` is the same with the maximum estimator ``m = max_i s_i`` (the nearest object),
-which the seed found avoids small obstacles the integral one hits. Episodes start anywhere free
-in the arena, facing a random heading. Parameters: the seed's UPA results for its robot (integral
-0.2 / 1.8, maximum 0.04 / 0.94); tune them for another arena with ``robotctl tune-rf``.
+and :data:`MAXIMUM_RF`, the same with ``near``, which the seed found avoids small obstacles the
+integral one hits. With reward priority they pay for bumps: pressed against a pin ``near`` stays
+at 1.0, ``d(near)`` is 0 < theta+ and +1 wins the tie (about a third of the collision moves under
+random actions in ``obstacle``). Episodes start anywhere free in the arena, facing a random
+heading. Parameters: the seed's UPA results for its robot (integral 0.2 / 1.8, maximum 0.04 /
+0.94); tune them for another arena with ``robotctl tune-rf``.
 """
 
 from __future__ import annotations
@@ -36,6 +44,14 @@ MAXIMUM_RF = RewardConfig(
     parameters={"theta_plus": 0.04, "theta_minus": 0.94},
 )
 
+CONTACT_RF = RewardConfig(
+    positive="dnear < theta_plus", negative="contact > 0.5 or near > theta_minus",
+    priority="negative",
+    estimators={"near": _MAX, "dnear": EstimatorSpec("ir", kind="maximum", difference=True),
+                "contact": EstimatorSpec("contact", kind="maximum")},
+    parameters={"theta_plus": 0.04, "theta_minus": 0.94},
+)
+
 
 @dataclass(frozen=True)
 class ObstacleConfig:
@@ -48,7 +64,8 @@ class ObstacleConfig:
         speed: normalised wheel speed of the turn and the move, in (0, 1].
         wheel_base_m, max_speed_mps: the robot's (Khepera II: 53 mm; 0.08 m/s at speed 1 with
             the serial driver's ``max_speed=10``), to time the move.
-        reward: the RF (default: the integral estimator's).
+        reward: the RF (default :data:`CONTACT_RF`; the seed's: :data:`INTEGRAL_RF`,
+            :data:`MAXIMUM_RF`).
     """
 
     steps_per_episode: int = 200
@@ -57,7 +74,7 @@ class ObstacleConfig:
     speed: float = 0.5
     wheel_base_m: float = 0.053
     max_speed_mps: float = 0.08
-    reward: RewardConfig = field(default_factory=lambda: INTEGRAL_RF)
+    reward: RewardConfig = field(default_factory=lambda: CONTACT_RF)
 
     def __post_init__(self) -> None:
         check_motion(self)

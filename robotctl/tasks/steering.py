@@ -4,9 +4,15 @@ State: the eight IR proximity readings normalised to [0, 1] (10-bit units / 1023
 seed's s1, the left sensor; 5 the right one, 6 and 7 the rear). Action: one component in [-1, 1],
 a deviation of ``action * max_turn_rad`` (positive: to the left), turned on the spot, followed by
 a forward move of ``forward_m`` (stop-and-go: the env stops and senses afterwards). Reward: the
-task's RF expression (:mod:`robotctl.reward.expression`) over the sensor ``ir`` and its previous
-reading. Metrics per step: every estimator's value; the episodes never end early (outcome
-"timeout" at ``steps_per_episode``). No camera.
+task's RF expression (:mod:`robotctl.reward.expression`) over the sensors ``ir`` and
+``contact`` and their previous readings. Metrics per step: every estimator's value; the episodes
+never end early (outcome "timeout" at ``steps_per_episode``). No camera.
+
+``contact`` is one value, 1.0 when the last move touched something as the robot itself can tell,
+else 0.0: a normalised IR reading at least :data:`CONTACT_LEVEL`, or a move that covered less
+than :data:`BLOCKED_PROGRESS` of ``forward_m`` by the wheel encoders' odometry (a robot pushed
+against a wall turns on the spot, then its forward move stalls or slides; a free move covers
+19.7-20.0 mm of 20 in the simulator). Without odometry only the IR part counts.
 """
 
 from __future__ import annotations
@@ -24,6 +30,13 @@ from robotctl.tasks.motion import Motion
 
 IR_SENSORS = 8
 IR_FULL_SCALE = 1023.0
+CONTACT_LEVEL = 0.98
+"""Normalised IR reading from which the robot counts itself in contact (the ring saturates at
+about 5 mm)."""
+BLOCKED_PROGRESS = 0.9
+"""Share of ``forward_m`` below which a forward move counts as blocked, in (0, 1)."""
+SENSORS = ("ir", "contact")
+"""The readings an RF estimator of a steering task may use."""
 
 
 def check_motion(config: object) -> None:
@@ -58,21 +71,23 @@ class SteeringTask(Task):
 
     def __init__(self, config) -> None:
         self.config = config
-        self.senses = Senses(sensors=("proximity",))
+        self.senses = Senses(sensors=("proximity", "odometry"))
         self.steps_per_episode = config.steps_per_episode
         for name, spec in config.reward.estimators.items():
             where = f"{self.name}.reward.estimators.{name}"
-            if spec.sensor != "ir":
-                raise ConfigError(f"{where}.sensor: expected 'ir' (the task's only sensor), got "
-                                  f"{spec.sensor!r}")
-            if any(i >= IR_SENSORS for i in spec.index):
-                raise ConfigError(f"{where}.index: expected indices 0..{IR_SENSORS - 1}, got "
+            if spec.sensor not in SENSORS:
+                raise ConfigError(f"{where}.sensor: expected 'ir' or 'contact' (the task's "
+                                  f"sensors), got {spec.sensor!r}")
+            n = IR_SENSORS if spec.sensor == "ir" else 1
+            if any(i >= n for i in spec.index):
+                raise ConfigError(f"{where}.index: expected indices 0..{n - 1}, got "
                                   f"{list(spec.index)}")
-            if spec.weights and len(spec.weights) != (len(spec.index) or IR_SENSORS):
-                raise ConfigError(f"{where}.weights: expected {len(spec.index) or IR_SENSORS} "
+            if spec.weights and len(spec.weights) != (len(spec.index) or n):
+                raise ConfigError(f"{where}.weights: expected {len(spec.index) or n} "
                                   f"weights, got {len(spec.weights)}")
         self.rf: RewardFunction = compile_reward(config.reward)
         self._previous: dict[str, np.ndarray] | None = None
+        self._odometry: tuple[float, float, float] | None = None
 
     @property
     def reward_config(self) -> RewardConfig:
@@ -83,6 +98,7 @@ class SteeringTask(Task):
 
     def reset(self) -> None:
         self._previous = None
+        self._odometry = None
 
     def act(self, action: np.ndarray, motion: Motion) -> None:
         c = self.config
@@ -108,7 +124,14 @@ class SteeringTask(Task):
             raise DriverError(f"task {self.name!r} needs {IR_SENSORS} IR proximity readings, "
                               f"the robot gave {len(proximity)} (a Khepera's ring)")
         ir = np.clip(np.asarray(proximity, dtype=float) / IR_FULL_SCALE, 0.0, 1.0)
-        readings = {"ir": ir}
+        odometry = sensors.odometry if sensors is not None else None
+        blocked = False
+        if odometry is not None and self._odometry is not None:
+            moved = math.hypot(odometry[0] - self._odometry[0], odometry[1] - self._odometry[1])
+            blocked = moved < BLOCKED_PROGRESS * self.config.forward_m
+        self._odometry = odometry
+        touching = blocked or float(ir.max()) >= CONTACT_LEVEL
+        readings = {"ir": ir, "contact": np.array([1.0 if touching else 0.0])}
         values = self.rf.values(readings, self._previous)
         self._previous = readings
         return Observation(ir, self.rf.reward_of(values), metrics=values)

@@ -2,7 +2,16 @@
 distance.
 
 A :class:`~robotctl.tasks.steering.SteeringTask` whose RF watches the right sensor ``s6``
-(index 5)::
+(index 5). The default, :data:`WALL_CONTACT_RF`, penalises losing the wall, pressing against it
+and contact itself (``contact``: see :mod:`robotctl.tasks.steering`), the penalty first::
+
+    -1 if s6 < theta_minus or s6 > theta_near or contact;  else +1 if |s6(t) - s6(t-1)| <
+    theta_plus;  0 otherwise
+
+``theta_near`` 0.65: the simulated ring reads 0.60-0.62 15 mm from a wall and 0.65-0.75 pressed
+against it, where the seed's RF paid most reliably (a saturated sensor is quieter).
+
+Seed 000's own RF (the preset ``seed000``), :data:`WALL_RF`::
 
     +1 if |s6(t) - s6(t-1)| < theta_plus;  -1 if s6 < theta_minus;  0 otherwise
 
@@ -39,13 +48,20 @@ WALL_RF = RewardConfig(
                 "dright": EstimatorSpec("ir", index=(5,), difference=True, absolute=True)},
     parameters={"theta_plus": 0.3, "theta_minus": 0.05},
 )
+WALL_CONTACT_RF = RewardConfig(
+    positive="dright < theta_plus",
+    negative="right < theta_minus or right > theta_near or contact > 0.5", priority="negative",
+    estimators={**WALL_RF.estimators, "contact": EstimatorSpec("contact", kind="maximum")},
+    parameters={"theta_plus": 0.3, "theta_minus": 0.05, "theta_near": 0.65},
+)
 START_MARKS = 4
 
 
 @dataclass(frozen=True)
 class WallConfig:
     """The wall-following task (TOML table ``[wall]``, its RF ``[wall.reward]``); the fields
-    are :class:`~robotctl.tasks.obstacle.ObstacleConfig`'s."""
+    are :class:`~robotctl.tasks.obstacle.ObstacleConfig`'s (``reward`` default
+    :data:`WALL_CONTACT_RF`, the seed's :data:`WALL_RF`)."""
 
     steps_per_episode: int = 200
     max_turn_rad: float = math.pi / 4
@@ -53,7 +69,7 @@ class WallConfig:
     speed: float = 0.5
     wheel_base_m: float = 0.053
     max_speed_mps: float = 0.08
-    reward: RewardConfig = field(default_factory=lambda: WALL_RF)
+    reward: RewardConfig = field(default_factory=lambda: WALL_CONTACT_RF)
 
     def __post_init__(self) -> None:
         check_motion(self)
