@@ -10,7 +10,7 @@ import pytest
 
 from drivers import DriverError, Sensors, open_driver
 from robotctl.errors import ConfigError
-from robotctl.experiments.khepera import acceptable, touching
+from robotctl.experiments.khepera import Contacts, acceptable, touching
 from robotctl.reward.expression import EstimatorSpec, RewardConfig
 from robotctl.runs.build import build, build_env, stored_config
 from robotctl.runs.config import RunConfig, RunSpec
@@ -284,3 +284,21 @@ def test_a_move_into_contact_is_penalised_never_rewarded(rf, rewarded):
     assert (1.0 in rewards) is rewarded, rewards
     if not rewarded:
         assert set(rewards) == {-1.0}
+
+
+def test_a_robot_trapped_turning_in_a_corner_is_one_contact_not_one_per_move():
+    """Turning 90 deg left and right in turn, pressed into the constrained arena's walls: the
+    simulator counts a bump at almost every move; the experiments count contacts begun."""
+    config = RunConfig(run=RunSpec(task="obstacle", driver="sim://constrained?seed=0", seed=0))
+    with build_env(config) as env:
+        env.reset(options={"evaluation": True})
+        sim = env.driver.simulation
+        contacts, bumps = Contacts(), sim.collisions
+        contacts.watch(sim)
+        for k in range(100):
+            env.step(np.array([1.0 if k % 2 else -1.0]))
+            contacts.move(first=k == 0)
+        bumps = sim.collisions - bumps
+    assert bumps >= 20, "the simulator's count: a bump per move or so"
+    assert contacts.begun <= 3 and contacts.moves_in_contact >= 50, contacts
+    assert contacts.moves == 100 and 0.1 < contacts.distance_m < 2.0

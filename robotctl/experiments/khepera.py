@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,47 @@ def touching(sim: SimDriver) -> bool:
                                        ROBOT_FILTER) is not None
 
 
+@dataclass
+class Contacts:
+    """Contacts of one phase of a run, move by move (:meth:`move` after each).
+
+    A move is *in contact* when the simulator counted a bump during it or the robot ends it
+    touching something (:func:`touching`); a *contact begun* is a move in contact after one that
+    was not (or an episode's first): a robot trapped in a corner for 600 moves is one contact,
+    not 600 (issue 20). ``distance_m`` is the distance the robot's centre was driven, the mean of
+    the two wheels' travel (a turn on the spot drives none).
+    """
+
+    begun: int = 0
+    moves_in_contact: int = 0
+    distance_m: float = 0.0
+    moves: int = 0
+    _sim: SimDriver | None = None
+    _bumps: int = 0
+    _travel: float = 0.0
+    _was: bool = False
+
+    def watch(self, sim: SimDriver) -> None:
+        """Count the moves of ``sim`` from now on."""
+        self._sim, self._bumps = sim, sim.collisions
+        self._travel = float(np.mean(sim.world.wheel_travel_m))
+        self._was = False
+
+    def move(self, first: bool) -> bool:
+        """Count the move just made (``first``: an episode's first); whether it was in contact."""
+        sim = self._sim
+        now = float(np.mean(sim.world.wheel_travel_m))
+        self.distance_m += now - self._travel
+        self._travel = now
+        contact = sim.collisions > self._bumps or touching(sim)
+        self._bumps = sim.collisions
+        self.begun += contact and (first or not self._was)
+        self.moves_in_contact += contact
+        self.moves += 1
+        self._was = contact
+        return contact
+
+
 def _explore(episodes: int) -> ExploreConfig:
     return ExploreConfig(mode="epsilon", epsilon=0.5, epsilon_min=0.0,
                          decay_episodes=max(1, episodes - 1), sigma=0.0)
@@ -83,21 +125,18 @@ def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None
          test_driver: str) -> dict:
     """Train one configuration, then test it greedily for ``config.run.eval_episodes`` episodes
     in ``test_driver``'s arena; the indicators of both phases."""
-    train = {"collisions": 0, "steps": 0, "estimator": 0.0, "reinforcement": 0.0}
-    test = {"collisions": 0, "steps": 0}
+    train = {"steps": 0, "estimator": 0.0, "reinforcement": 0.0}
     training = dataclasses.replace(config, run=dataclasses.replace(config.run, eval_episodes=0))
+    contacts = {False: Contacts(), True: Contacts()}  # training, test
     with build(training, out=out, force=out is not None) as r:
         task = r.env.task
         estimator = "rho" if "rho" in task.rf.estimators else next(iter(task.rf.estimators))
-        sim = r.env.driver.simulation
-        counted = {"sim": sim, "collisions": sim.collisions}  # the arena of the current phase
+        contacts[False].watch(r.env.driver.simulation)
 
         def hook(record: StepRecord) -> None:
-            phase = test if record.evaluation else train
-            phase["collisions"] += counted["sim"].collisions - counted["collisions"]
-            counted["collisions"] = counted["sim"].collisions
-            phase["steps"] += 1
+            contacts[record.evaluation].move(record.step == 0)
             if not record.evaluation:
+                train["steps"] += 1
                 train["estimator"] += record.info[estimator]
                 train["reinforcement"] += record.experience.reward
             watch(record)
@@ -107,8 +146,7 @@ def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None
         testing = dataclasses.replace(training, run=dataclasses.replace(training.run,
                                                                         driver=test_driver))
         with build_env(testing) as env:
-            sim = env.driver.simulation
-            counted.update(sim=sim, collisions=sim.collisions)
+            contacts[True].watch(env.driver.simulation)
             Controller(env=env, learner=r.thread, explorer=r.controller.explorer,
                        seed=config.run.seed, hooks=[hook]).run(config.run.eval_episodes,
                                                                evaluation=True)
@@ -116,8 +154,10 @@ def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None
         units = getattr(r.learner, "units", None)
         parameters = dict(task.rf.parameters)
     steps = max(1, train["steps"])
-    return {"test_collisions": test["collisions"], "test_moves": test["steps"],
-            "train_collisions_per_iteration": train["collisions"] / steps,
+    test = contacts[True]
+    return {"test_collisions": test.begun, "moves_in_contact": test.moves_in_contact,
+            "distance_m": round(test.distance_m, 4), "test_moves": test.moves,
+            "train_collisions_per_iteration": contacts[False].begun / steps,
             "average_estimator": train["estimator"] / steps, "estimator": estimator,
             "sum_of_reinforcements": train["reinforcement"], "units": units,
             "parameters": parameters, "dynamic_upa": dynamic}

@@ -5,11 +5,12 @@ A :class:`~robotctl.tasks.steering.SteeringTask` whose RF watches the right sens
 (index 5). The default, :data:`WALL_CONTACT_RF`, penalises losing the wall, pressing against it
 and contact itself (``contact``: see :mod:`robotctl.tasks.steering`), the penalty first::
 
-    -1 if s6 < theta_minus or s6 > theta_near or contact;  else +1 if |s6(t) - s6(t-1)| <
-    theta_plus;  0 otherwise
+    -1 if s6 < theta_minus or s6 > 0.65 or contact;  else +1 if |s6(t) - s6(t-1)| < theta_plus;
+    0 otherwise
 
-``theta_near`` 0.65: the simulated ring reads 0.60-0.62 15 mm from a wall and 0.65-0.75 pressed
-against it, where the seed's RF paid most reliably (a saturated sensor is quieter).
+0.65 is a fixed number, not a parameter (UPA tunes one per list): the simulated ring reads
+0.60-0.62 15 mm from a wall and 0.65-0.75 pressed against it, where the seed's RF paid most
+reliably (a saturated sensor is quieter).
 
 Seed 000's own RF (the preset ``seed000``), :data:`WALL_RF`::
 
@@ -50,9 +51,9 @@ WALL_RF = RewardConfig(
 )
 WALL_CONTACT_RF = RewardConfig(
     positive="dright < theta_plus",
-    negative="right < theta_minus or right > theta_near or contact > 0.5", priority="negative",
+    negative="right < theta_minus or right > 0.65 or contact > 0.5", priority="negative",
     estimators={**WALL_RF.estimators, "contact": EstimatorSpec("contact", kind="maximum")},
-    parameters={"theta_plus": 0.3, "theta_minus": 0.05, "theta_near": 0.65},
+    parameters={"theta_plus": 0.3, "theta_minus": 0.05},
 )
 START_MARKS = 4
 
