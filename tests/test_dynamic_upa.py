@@ -97,7 +97,7 @@ def test_the_experiments_report_the_issues_json_shapes(monkeypatch):
                         lambda config: tested_in.append(config.run.driver) or real(config))
     wall = wall_following(**tiny, targets=(0.3, 0.3))
     assert tested_in == ["sim://circle?seed=0"] * 2, "trained on the course, tested by the circle"
-    assert wall["test_arena"] == "circle"
+    assert wall["test_arena"] == "circle" and wall["acceptance"]["max_mean_abs_ds6"] == 0.03
     assert (wall["dynamic_upa"]["p_plus"], wall["dynamic_upa"]["p_minus"]) == (0.3, 0.3)
     for variant in ("plain", "dynamic_upa"):
         assert wall[variant]["runs"] == 1 and wall[variant]["acceptable"] in (0, 1)

@@ -3,6 +3,7 @@ on it through build() (no camera)."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 
 from drivers import DriverError, Sensors, open_driver
 from robotctl.errors import ConfigError
-from robotctl.experiments.khepera import Contacts, acceptable, touching
+from robotctl.experiments.khepera import WALL_ACCEPTANCE, Contacts, acceptable, touching
 from robotctl.reward.expression import EstimatorSpec, RewardConfig
 from robotctl.runs.build import build, build_env, stored_config
 from robotctl.runs.config import RunConfig, RunSpec
@@ -144,9 +145,20 @@ def test_a_hand_written_follower_is_acceptable_by_the_circular_wall():
             s6.append(info["right"])
             ds6.append(info["dright"])
         bumps = env.driver.simulation.collisions
-    assert acceptable(bumps, s6, ds6, theta_plus=0.3), (bumps, min(s6), np.mean(ds6))
-    assert not acceptable(bumps, [*s6, 0.02], ds6, 0.3), "losing the wall once is not"
-    assert not acceptable(1, s6, ds6, 0.3) and not acceptable(0, s6, ds6, 0.0)
+    assert acceptable(bumps, s6, ds6), (bumps, min(s6), np.mean(ds6))
+    assert not acceptable(bumps, [*s6, 0.02], ds6), "losing the wall once is not"
+    assert not acceptable(1, s6, ds6), "nor one contact"
+
+
+def test_one_fixed_acceptance_rule_judges_every_wall_run():
+    """Not the run's own final theta+: a wandering 0.04 mean |d s6| fails whatever theta+ a
+    run ended with, a steady 0.02 passes even where Dynamic-UPA drove theta+ to 0.002."""
+    s6 = [0.3] * 400
+    assert not acceptable(0, s6, [0.04] * 400)
+    assert acceptable(0, s6, [0.02] * 400)
+    assert acceptable(0, [0.05] * 400, [0.029] * 400), "s6 may touch 0.05"
+    assert WALL_ACCEPTANCE["test_moves"] == 400 and WALL_ACCEPTANCE["arena"] == "circle"
+    assert json.loads(json.dumps(WALL_ACCEPTANCE)) == WALL_ACCEPTANCE, "written into the JSON"
 
 
 def reading(values):

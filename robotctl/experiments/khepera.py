@@ -7,9 +7,9 @@
 * **Wall following**: the RBF learner with the RF's fixed parameters ("plain") against the same
   with Dynamic-UPA (targets 0.4 / 0.2 by default), trained on the ``wall`` course and tested
   greedily, as the seed's fig. 5.14 (left), by a circular wall (the ``circle`` scenario); a run
-  is *acceptable* (:func:`acceptable`) when its greedy test follows the right wall: no bump,
-  the right sensor never loses the wall (``s6`` above :data:`S6_ZERO`) and ``mean |d s6|`` at
-  most :data:`DS6_FACTOR` times the final theta+.
+  is *acceptable* (:func:`acceptable`) under one fixed rule for every arm,
+  :data:`WALL_ACCEPTANCE`: no contact begun, the right sensor never below 0.05 (the wall not
+  lost) and ``mean |d s6|`` at most 0.03 over the greedy test.
 
 Every run's training indicators are the seed's: collisions per iteration, the average
 estimator, the sum of reinforcements. Exploration: epsilon falling linearly from 0.5 to 0 over
@@ -42,10 +42,18 @@ from robotctl.tasks.wall import WallConfig
 from sim_backend.driver import SimDriver
 from sim_backend.world import ROBOT_FILTER
 
-S6_ZERO = 0.05
-"""Normalised right-sensor reading below which the wall is lost (nothing within ~45 mm)."""
-DS6_FACTOR = 1.5
-"""How far above theta+ the test's mean |d s6| may be and still count as "near" it."""
+WALL_ACCEPTANCE = {
+    "test_moves": 400, "arena": "circle", "max_contacts_begun": 0, "min_s6": 0.05,
+    "max_mean_abs_ds6": 0.03,
+    "why": ("one rule for every arm, not the run's own final theta+ (which was 0.45 for plain "
+            "Q-learning and never bound, and 0.002-0.12 under Dynamic-UPA, below a standing "
+            "robot's noise): s6 below 0.05 reads nothing within ~45 mm (null 0.02 +- 0.008), the "
+            "wall is lost; a hand-written follower by this wall keeps min s6 0.18-0.20 and mean "
+            "|d s6| 0.018-0.021, so 0.03 is 1.5 times a good follower's and three times the IR "
+            "noise's own mean |d s6| (~0.009); contact is judged by the simulator, contacts "
+            "begun (a move in contact after a free one)"),
+}
+"""The wall-following acceptance rule, written into the experiment's JSON."""
 TOUCH_M = 0.001
 """The robot is touching something when its body is this close to it, m."""
 STEPS_PER_EPISODE = 200
@@ -57,14 +65,13 @@ WALL_VARIANTS = {"plain": False, "dynamic_upa": True}
 """The wall-following variants: whether Dynamic-UPA tunes the RF while it learns."""
 
 
-def acceptable(collisions: int, s6: Sequence[float], ds6: Sequence[float],
-               theta_plus: float) -> bool:
-    """Whether a greedy wall-following test is the seed's acceptable behaviour: no bump
-    (``collisions``), the right sensor's normalised reading ``s6`` (per move) never below
-    :data:`S6_ZERO`, and its mean change ``|d s6|`` (per move) at most :data:`DS6_FACTOR`
-    times ``theta_plus``."""
-    return bool(collisions == 0 and min(s6) > S6_ZERO
-                and float(np.mean(ds6)) <= DS6_FACTOR * theta_plus)
+def acceptable(contacts_begun: int, s6: Sequence[float], ds6: Sequence[float]) -> bool:
+    """Whether a greedy wall-following test meets :data:`WALL_ACCEPTANCE`: no contact begun,
+    the right sensor's normalised reading ``s6`` (per move) never below 0.05, and its mean
+    change ``|d s6|`` (per move) at most 0.03."""
+    rule = WALL_ACCEPTANCE
+    return bool(contacts_begun <= rule["max_contacts_begun"] and min(s6) >= rule["min_s6"]
+                and float(np.mean(ds6)) <= rule["max_mean_abs_ds6"])
 
 
 def touching(sim: SimDriver) -> bool:
@@ -202,9 +209,8 @@ def wall_run(variant: str, seed: int, episodes: int, test_moves: int, steps_per_
             ds6.append(record.info["dright"])
 
     row = _run(config, out, watch, test_driver=f"sim://{WALL_TEST_SCENARIO}?seed={seed}")
-    theta_plus = row["parameters"]["theta_plus"]
     row.update(test_min_s6=float(np.min(s6)), test_mean_abs_ds6=float(np.mean(ds6)),
-               acceptable=acceptable(row["test_collisions"], s6, ds6, theta_plus))
+               acceptable=acceptable(row["test_collisions"], s6, ds6))
     return row
 
 
@@ -267,7 +273,7 @@ def wall_following(*, runs: int, seed: int, episodes: int, test_moves: int = 400
                   state, force, describe, episodes=episodes, test_moves=test_moves,
                   steps_per_episode=steps_per_episode, reflexes=reflexes,
                   targets=tuple(targets))
-    results: dict[str, Any] = {"test_arena": WALL_TEST_SCENARIO}
+    results: dict[str, Any] = {"test_arena": WALL_TEST_SCENARIO, "acceptance": WALL_ACCEPTANCE}
     for name, dynamic in WALL_VARIANTS.items():
         results[name] = {"runs": runs, "acceptable": sum(r["acceptable"] for r in rows[name]),
                          "details": rows[name]}
