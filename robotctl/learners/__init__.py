@@ -15,6 +15,7 @@ import numpy as np
 from robotctl.common.atomic_files import load_npz
 from robotctl.errors import CheckpointError, ConfigError
 from robotctl.learners.base import Experience, Learner, Policy, WirePolicy
+from robotctl.learners.compact import CompactConfig, CompactLearner
 from robotctl.learners.rbf import RBFConfig, RBFLearner
 from robotctl.learners.table import RasterConfig, RasterLearner
 from robotctl.learners.tabular import TabularConfig, TabularLearner
@@ -23,6 +24,7 @@ from robotctl.learners.wirefit import WireFitConfig, WireFitLearner
 
 __all__ = [
     "LEARNERS",
+    "CompactConfig",
     "Experience",
     "Learner",
     "Policy",
@@ -35,17 +37,18 @@ __all__ = [
     "make_learner",
 ]
 
-LEARNERS = ("wirefit", "raster", "rbf", "random", "tabular")
+LEARNERS = ("wirefit", "raster", "rbf", "random", "tabular", "compact")
 
 _CONFIGS = {"wirefit": WireFitConfig, "raster": RasterConfig, "rbf": RBFConfig,
-            "random": type(None), "tabular": TabularConfig}
+            "random": type(None), "tabular": TabularConfig, "compact": CompactConfig}
 
 
 def make_learner(
     name: str,
     state_dim: int,
     action_dim: int,
-    config: WireFitConfig | RasterConfig | RBFConfig | TabularConfig | None = None,
+    config: WireFitConfig | RasterConfig | RBFConfig | TabularConfig | CompactConfig
+    | None = None,
     seed: int = 0,
     *,
     action_mask: np.ndarray | None = None,
@@ -54,7 +57,8 @@ def make_learner(
 
     Args:
         name: one of :data:`LEARNERS`: "wirefit", "raster", "rbf" (growing RBF),
-            "random", or "tabular", which needs a discrete task's ``action_mask``.
+            "random", "tabular", which needs a discrete task's ``action_mask``, or "compact"
+            (Q-learning on a compact IR state, the Khepera tasks').
         state_dim: length of a state vector.
         action_dim: length of an action vector (components in [-1, 1]).
         config: the learner's config dataclass, or ``None`` for its tuned defaults ("random"
@@ -78,6 +82,8 @@ def make_learner(
         return RasterLearner(state_dim, action_dim, config, seed)
     if name == "rbf":
         return RBFLearner(state_dim, action_dim, config, seed)
+    if name == "compact":
+        return CompactLearner(state_dim, action_dim, config, seed)
     if name == "tabular":
         if action_mask is None:
             raise ConfigError("learner 'tabular' needs a task with discrete states and actions "
@@ -94,7 +100,7 @@ def load_checkpoint(path: Path) -> Learner:
     """
     kind, arrays, meta = load_npz(path)
     classes = {"wirefit": WireFitLearner, "raster": RasterLearner, "rbf": RBFLearner,
-               "random": UniformLearner, "tabular": TabularLearner}
+               "random": UniformLearner, "tabular": TabularLearner, "compact": CompactLearner}
     if kind not in classes:
         raise CheckpointError(f"{path}: checkpoint holds a {kind!r}, not a learner")
     return classes[kind].restore(arrays, meta, str(path))

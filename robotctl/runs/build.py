@@ -72,7 +72,7 @@ def make_task(config: RunConfig, image_size: tuple[int, int]) -> Task:
 
 def _learner_config(config: RunConfig):
     return {"wirefit": config.wirefit, "raster": config.raster, "rbf": config.rbf,
-            "tabular": config.tabular}.get(config.run.learner)
+            "tabular": config.tabular, "compact": config.compact}.get(config.run.learner)
 
 
 def build_env(

@@ -32,6 +32,7 @@ from robotctl.loop.env import LoopConfig
 from robotctl.errors import ConfigError
 from robotctl.loop.explore import ExploreConfig
 from robotctl.learners import LEARNERS
+from robotctl.learners.compact import CompactConfig
 from robotctl.learners.rbf import RBFConfig
 from robotctl.learners.table import RasterConfig
 from robotctl.learners.tabular import TabularConfig
@@ -155,6 +156,7 @@ class RunConfig:
     raster: RasterConfig = field(default_factory=RasterConfig)
     rbf: RBFConfig = field(default_factory=RBFConfig)
     tabular: TabularConfig = field(default_factory=TabularConfig)
+    compact: CompactConfig = field(default_factory=CompactConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
     upa: UPAConfig = field(default_factory=UPAConfig)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
