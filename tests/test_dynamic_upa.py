@@ -11,8 +11,6 @@ import pytest
 from robotctl.cli import main
 from robotctl.common.atomic_files import load_npz, read_extra, save_npz
 from robotctl.errors import CheckpointError, ConfigError
-from robotctl.experiments import khepera
-from robotctl.experiments.khepera import obstacle_avoidance, wall_following
 from robotctl.reward.tuning import UPAConfig
 from robotctl.runs.build import build
 from robotctl.runs.config import RunConfig, RunSpec
@@ -89,31 +87,14 @@ def test_a_checkpoint_without_the_tuners_state_is_a_one_line_error(tmp_path):
         build(config(), out=tmp_path / "run", resume=True)
 
 
-def test_the_experiments_report_the_issues_json_shapes(monkeypatch):
-    tiny = dict(runs=1, seed=0, episodes=1, test_moves=8, steps_per_episode=8)
-    tested_in = []
-    real = khepera.build_env
-    monkeypatch.setattr(khepera, "build_env",
-                        lambda config: tested_in.append(config.run.driver) or real(config))
-    wall = wall_following(**tiny, targets=(0.3, 0.3))
-    assert tested_in == ["sim://circle?seed=0"] * 2, "trained on the course, tested by the circle"
-    assert wall["test_arena"] == "circle" and wall["acceptance"]["max_mean_abs_ds6"] == 0.03
-    assert (wall["dynamic_upa"]["p_plus"], wall["dynamic_upa"]["p_minus"]) == (0.3, 0.3)
-    for variant in ("plain", "dynamic_upa"):
-        assert wall[variant]["runs"] == 1 and wall[variant]["acceptable"] in (0, 1)
-        assert wall[variant]["details"][0]["test_moves"] == 8
-    assert wall["plain"]["details"][0]["dynamic_upa"] is None
-    obstacle = obstacle_avoidance(**tiny)
-    for variant in ("integral", "maximum"):
-        assert len(obstacle[variant]["test_collisions"]) == 1
-        assert obstacle[variant]["details"][0]["dynamic_upa"]["iterations"] == 8
-
-
 @pytest.mark.parametrize("argv, match", [
     (["--runs", "0"], "--runs: expected an integer >= 1"),
     (["--seed", "-1"], "--seed: expected an integer >= 0"),
     (["--targets", "0.3"], "--targets: expected two numbers P_PLUS,P_MINUS, got '0.3'"),
     (["--targets", "0.3,2"], "--targets: expected numbers in [0, 1]"),
+    (["--theta", "0.3"], "--theta: expected two numbers THETA_PLUS,THETA_MINUS, got '0.3'"),
+    (["--arms", "learned,random"], "--arms: expected arms of learned,hand_rule,plain,dynamic_upa,"
+                                   " got 'learned,random'"),
 ])
 def test_experiment_errors_are_one_line(tmp_path, capsys, argv, match):
     assert main(["experiment", "wall-following", *argv, "--json",

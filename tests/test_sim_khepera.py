@@ -12,6 +12,7 @@ import pytest
 from drivers import DriverError, Sensors, open_driver
 from robotctl.errors import ConfigError
 from robotctl.experiments.khepera import WALL_ACCEPTANCE, Contacts, acceptable, touching
+from robotctl.experiments.khepera_rules import right_wall_follower
 from robotctl.reward.expression import EstimatorSpec, RewardConfig
 from robotctl.runs.build import build, build_env, stored_config
 from robotctl.runs.config import RunConfig, RunSpec
@@ -123,16 +124,6 @@ def test_the_circle_is_a_round_wall_the_robot_starts_beside_on_its_right():
             ir = np.array(d.read().proximity) / 1023
             assert ir[5] > 0.2 and ir[4] > 0.05, "the wall 15 mm off the right side"
             assert max(ir[:3]) < 0.05, "nothing on the left or ahead"
-
-
-def right_wall_follower(s: np.ndarray) -> float:
-    """A hand-written right-wall follower on the task's action (positive: turn left)."""
-    front = max(s[2], s[3], 0.8 * s[1], 0.8 * s[4])
-    if front > 0.3:
-        return 1.0
-    if s[5] < 0.08 and s[4] < 0.08:
-        return -1.0
-    return float(np.clip(3.0 * (s[5] - 0.4) + 2.0 * s[4], -1, 1))
 
 
 def test_a_hand_written_follower_is_acceptable_by_the_circular_wall():

@@ -2,9 +2,10 @@
 
 * ``corridor``: seeds 001/002's alpha study with a supervisor
 (:mod:`robotctl.experiments.corridor`);
-* ``wall-following``, ``obstacle-avoidance``: seed 000's Khepera comparisons
-  (:mod:`robotctl.experiments.khepera`): a JSON table and a PNG of the Dynamic-UPA observers and
-  theta over time (the first run of each variant that has them);
+* ``wall-following``, ``obstacle-avoidance``: the Khepera tasks, arm against arm (the default
+  learner, the hand rule, random, seed 000's configuration; :mod:`robotctl.experiments.khepera`):
+  a JSON table and a PNG of the Dynamic-UPA observers and theta over time (the first run of each
+  arm that has them);
 * ``arm-bounds``: seed 000's arm learning to keep off its joint limits with the analytic RF
   parameters (:mod:`robotctl.experiments.arm_bounds`): a JSON and a PNG of the training indicators.
 """
@@ -29,14 +30,20 @@ from robotctl.common.atomic_files import write_json
 from robotctl.errors import ConfigError
 from robotctl.experiments.arm_bounds import arm_bounds_runs
 from robotctl.experiments.corridor import make_supervisor, study
-from robotctl.experiments.khepera import obstacle_avoidance, wall_following
+from robotctl.experiments.khepera import (
+    OBSTACLE_ARMS,
+    PRESETS,
+    WALL_ARMS,
+    obstacle_avoidance,
+    wall_following,
+)
 from robotctl.plots import arm_curves, goal_curves, upa_trajectories
 from robotctl.runs.config import load_config
 from robotctl.sweeps.runner import state_path
 
 HELP = ("reproduce the seeds' experiments in the simulator: the supervised corridor study "
-        "(corridor), seed 000's Khepera comparisons (wall-following, obstacle-avoidance) or its "
-        "arm's bound avoidance (arm-bounds)")
+        "(corridor), the Khepera tasks arm against arm (wall-following, obstacle-avoidance) or "
+        "seed 000's arm's bound avoidance (arm-bounds)")
 EXAMPLE = ("robotctl experiment corridor --alphas 0.1,0.5,0.9 --trials 5 --episodes 15 "
            "--p-supervisor 0.5 --json corridor.json")
 WALL_EXAMPLE = "robotctl experiment wall-following --runs 10 --seed 0 --json wall.json"
@@ -71,9 +78,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = (
         f"{textwrap.fill(HELP[0].upper() + HELP[1:] + '.', 88)}\n\n'corridor' runs tabular Q "
         "with a supervisor for several learning rates, and the\nsupervisor-only baseline, in "
-        "the simulated corridor; 'wall-following' compares plain\nQ-learning with Dynamic-UPA "
-        "and 'obstacle-avoidance' the integral with the maximum\nestimator on the simulated "
-        "Khepera; 'arm-bounds' trains a two-joint arm to keep off its\njoint limits. See "
+        "the simulated corridor; 'wall-following' and 'obstacle-avoidance'\ncompare the default "
+        "learner with a hand-written rule, random moves and seed 000's\nconfiguration on the "
+        "simulated Khepera; 'arm-bounds' trains a two-joint arm to keep\noff its joint limits. See "
         "'robotctl experiment corridor --help' etc."
     )
     p.epilog = (f"examples:\n  {EXAMPLE}\n  {WALL_EXAMPLE}\n  {OBSTACLE_EXAMPLE}\n"
@@ -107,41 +114,53 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also draw each condition's share of goal episodes per episode")
     add_sweep_arguments(c)
     c.set_defaults(_experiment=_corridor)
-    for name, example, what in (
-        ("wall-following", WALL_EXAMPLE,
-         "plain Q-learning vs Dynamic-UPA tuning the RF while it learns"),
-        ("obstacle-avoidance", OBSTACLE_EXAMPLE,
-         "the integral vs the maximum IR estimator in the RF"),
-    ):
+    for name, example, arms in (("wall-following", WALL_EXAMPLE, WALL_ARMS),
+                                ("obstacle-avoidance", OBSTACLE_EXAMPLE, OBSTACLE_ARMS)):
+        task = "wall" if name == "wall-following" else "obstacle"
         k = sub.add_parser(
             name,
-            help=f"seed 000's {name} experiment on the simulated Khepera: {what}",
+            help=f"the Khepera's {name}, arm against arm: the default learner, the hand rule, "
+            "seed 000's configuration",
             description=textwrap.fill(
-                f"Seed 000's {name} experiment on the simulated Khepera: {what}. Writes a "
-                "JSON table and a PNG of the Dynamic-UPA observers and theta over time (the "
-                "first run of each variant that has them).", 88),
+                f"The simulated Khepera's {name}, arm against arm over seeds S..S+N-1: "
+                f"{', '.join(arms)}. Writes one JSON object per arm (the hand rule's always) "
+                "and a PNG of the Dynamic-UPA observers and theta over time (the first run of "
+                "each arm that has them).", 88),
             epilog=f"example: {example}",
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
-        k.add_argument("--runs", type=int, default=5, help="runs per variant (default 5)")
+        k.add_argument("--runs", type=int, default=10, help="runs per arm (default 10)")
         k.add_argument("--seed", type=int, default=0,
                        help="seed of the first run; run k: seed + k")
-        k.add_argument("--episodes", type=int, default=10,
-                       help="training episodes of 200 moves per run (default 10: 2000 "
-                       "iterations)")
+        k.add_argument("--arms", default=None, metavar="A,B,...",
+                       help=f"arms to run, of {','.join(arms)} (default: the preset's: "
+                       f"{','.join(PRESETS['default'][task])}; hand_rule always)")
+        k.add_argument("--preset", choices=tuple(PRESETS), default="default",
+                       help="default arms: 'default', or 'seed000' (seed 000's RFs, RBF network "
+                       f"and Dynamic-UPA comparison: {','.join(PRESETS['seed000'][task])})")
         k.add_argument("--json", type=Path, required=True, help="where to write the table")
         k.add_argument("--plot", type=Path, default=None,
                        help="PNG of observers and theta (default: the JSON's name with .png)")
         k.add_argument("--out", type=Path, default=None,
                        help="folder to keep every run's run directory in (default: none kept)")
         k.add_argument("--reflexes", action="store_true",
-                       help="train with the RBF learner's two learning reflexes (default off)")
+                       help="train seed 000's RBF arms with its learning reflexes (default off)")
+        if task == "obstacle":
+            k.add_argument("--no-curve", dest="curve", action="store_false",
+                           help="skip the learning curves (a greedy test after 250, 500, 1000, "
+                           "... training moves)")
+        else:
+            k.add_argument("--curve", action="store_true",
+                           help="also test each learning arm after 250, 500, 1000, ... moves")
         add_sweep_arguments(k)
         if name == "wall-following":
             k.add_argument("--targets", default="0.4,0.2", metavar="P_PLUS,P_MINUS",
                            help="Dynamic-UPA's target proportions of rewards and penalties "
                            "(default 0.4,0.2; the seed's second group: 0.3,0.3)")
-        k.set_defaults(_experiment=_khepera)
+            k.add_argument("--theta", default=None, metavar="THETA_PLUS,THETA_MINUS",
+                           help="the plain and dynamic_upa arms' initial RF parameters "
+                           "(default the seed's 0.3,0.05)")
+        k.set_defaults(_experiment=_khepera, _arms=arms)
     m = sub.add_parser(
         "arm-bounds",
         help="seed 000's arm: learning to keep off the joint limits with the analytic RF",
@@ -230,18 +249,30 @@ def _khepera(args: argparse.Namespace) -> int:
     plot = args.plot or args.json.with_suffix(".png")
     check_out(args.json, [], "--json")
     check_out(plot, [args.json], "--plot")
-    for flag, value in (("--runs", args.runs), ("--episodes", args.episodes)):
-        if value < 1:
-            raise ConfigError(f"{flag}: expected an integer >= 1, got {value}")
+    if args.runs < 1:
+        raise ConfigError(f"--runs: expected an integer >= 1, got {args.runs}")
     if args.seed < 0:
         raise ConfigError(f"--seed: expected an integer >= 0, got {args.seed}")
-    extra = {}
+    extra: dict = {"curve": args.curve}
+    if args.arms is not None:
+        arms = [a.strip() for a in args.arms.split(",")]
+        unknown = [a for a in arms if a not in args._arms]
+        if unknown or not arms:
+            raise ConfigError(f"--arms: expected arms of {','.join(args._arms)}, got "
+                              f"{args.arms!r}")
+        extra["arms"] = list(dict.fromkeys(arms))
     if args.study == "wall-following":
         targets = _numbers(args.targets, "--targets", 0.0, 1.0)
         if len(targets) != 2:
             raise ConfigError(f"--targets: expected two numbers P_PLUS,P_MINUS, got "
                               f"{args.targets!r}")
         extra["targets"] = tuple(targets)
+        if args.theta is not None:
+            theta = _numbers(args.theta, "--theta", 0.0, 1.0)
+            if len(theta) != 2:
+                raise ConfigError(f"--theta: expected two numbers THETA_PLUS,THETA_MINUS, got "
+                                  f"{args.theta!r}")
+            extra["theta"] = tuple(theta)
     check_executor_arguments(args)
     state = state_path(args.json)
     check_out(state, [args.json], "--json")
@@ -249,22 +280,27 @@ def _khepera(args: argparse.Namespace) -> int:
         args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     with open_executor_of(args) as executor:
-        result = EXPERIMENTS[args.study](runs=args.runs, seed=args.seed, episodes=args.episodes,
-                                         out=args.out, reflexes=args.reflexes, executor=executor,
-                                         state=state, force=args.force, **extra)
+        result = EXPERIMENTS[args.study](runs=args.runs, seed=args.seed, preset=args.preset,
+                                         out=args.out, reflexes=args.reflexes,
+                                         executor=executor, state=state, force=args.force,
+                                         **extra)
     result["wall_s"] = round(time.monotonic() - t0, 1)
     write_json(args.json, result)
     firsts = {}
-    for variant, table in result.items():
+    for arm, table in result.items():
         rows = table.get("details", []) if isinstance(table, dict) else []
         if rows and rows[0].get("dynamic_upa"):
-            firsts[variant] = rows[0]["dynamic_upa"]
+            firsts[arm] = rows[0]["dynamic_upa"]
     if firsts:
         upa_trajectories(firsts, plot, title=f"{args.study}: Dynamic-UPA, seed {args.seed}")
-    summary = {k: (v["test_collisions"] if "test_collisions" in v else
-                   f"{v['acceptable']}/{v['runs']} acceptable")
-               for k, v in result.items() if isinstance(v, dict)}
-    print(f"{args.study}: {summary}; {result['wall_s']} s; wrote {args.json}"
+    for arm, v in result.items():
+        if not isinstance(v, dict) or "runs" not in v:
+            continue
+        line = (f"{v['acceptable']}/{v['runs']} acceptable, contacts {v['test_collisions']}"
+                if "acceptable" in v else f"contacts {v['test_collisions']}")
+        metres = sum(v["distance_m"]) / len(v["distance_m"])
+        print(f"{args.study} {arm}: {line}; mean distance {metres:.1f} m", file=sys.stderr)
+    print(f"{args.study}: {result['wall_s']} s; wrote {args.json}"
           + (f", {plot}" if firsts else ""), file=sys.stderr)
     return 0
 

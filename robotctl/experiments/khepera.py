@@ -1,27 +1,40 @@
-"""Seed 000's Khepera comparisons, as runs of ``build(config)`` (see ``robotctl experiment``).
+"""Khepera obstacle avoidance and wall following, arm against arm (``robotctl experiment``).
 
-* **Obstacle avoidance**: the growing RBF learner with Dynamic-UPA, once with the integral RF
-  (targets 0.5 / 0.1) and once with the maximum one (0.6 / 0.1), trained in the ``obstacle``
-  arena and then tested greedily, as the seed's fig. 5.10, in the ``constrained`` one (a much
-  smaller free surface and two 8 mm pins): collisions over ``test_moves`` greedy moves.
-* **Wall following**: the RBF learner with the RF's fixed parameters ("plain") against the same
-  with Dynamic-UPA (targets 0.4 / 0.2 by default), trained on the ``wall`` course and tested
-  greedily, as the seed's fig. 5.14 (left), by a circular wall (the ``circle`` scenario); a run
-  is *acceptable* (:func:`acceptable`) under one fixed rule for every arm,
-  :data:`WALL_ACCEPTANCE`: no contact begun, the right sensor never below 0.05 (the wall not
-  lost) and ``mean |d s6|`` at most 0.03 over the greedy test.
+Every arm of an experiment is run for seeds ``seed .. seed + runs - 1``; a run is one job of a
+:mod:`robotctl.sweeps.runner` sweep (any executor, resumable from a state file; the same seeds
+give the same numbers). Arms:
 
-Every run's training indicators are the seed's: collisions per iteration, the average
-estimator, the sum of reinforcements. Exploration: epsilon falling linearly from 0.5 to 0 over
+* ``learned``: the default learner, Q-learning on a compact IR state
+  (:mod:`robotctl.learners.compact`) with the contact-penalising RFs (:data:`~robotctl.tasks.
+  obstacle.CONTACT_RF`, :data:`~robotctl.tasks.wall.WALL_CONTACT_RF`), trained for
+  :data:`LEARNED_MOVES` moves;
+* ``hand_rule``: a hand-written rule (:mod:`robotctl.experiments.khepera_rules`: ``freest``,
+  ``right_wall_follower``), nothing learned;
+* ``random`` (obstacle): uniform random turns;
+* seed 000's own configuration (the preset ``seed000``): its growing RBF network with its RFs,
+  2000 training moves, Dynamic-UPA: ``seed000_integral`` (integral RF, targets 0.5 / 0.1) and
+  ``seed000_maximum`` (maximum RF, 0.6 / 0.1) for obstacle avoidance; ``plain`` (the RF's
+  parameters fixed) and ``dynamic_upa`` (targets 0.4 / 0.2 by default) for wall following.
+
+Obstacle avoidance trains in the ``obstacle`` arena and tests greedily, as the seed's fig. 5.10,
+in the ``constrained`` one (a seventh of the free surface, two 8 mm pins): per run
+``test_collisions`` (contacts begun, :class:`Contacts`) over ``test_moves`` greedy moves,
+``moves_in_contact`` and ``distance_m``. Wall following trains on the ``wall`` course and tests
+by the round wall of ``circle`` (fig. 5.14, left): a run is *acceptable* (:func:`acceptable`)
+under one fixed rule for every arm, :data:`WALL_ACCEPTANCE`.
+
+A learning arm's *curve*: its greedy policy after 250, 500, 1000, ... training moves
+(:data:`CURVE_MOVES`), each tested like the final one; ``moves_to_criterion`` is the first point
+from which every later one has at most :data:`CRITERION` contacts per 1000 test moves (None:
+never). The seed arms keep the seed's training indicators (collisions per iteration, the
+average estimator, the sum of reinforcements). Exploration: epsilon falling linearly to 0 over
 the training episodes, random actions uniform.
-
-Each run (a variant and a seed) is one job of a :mod:`robotctl.sweeps.runner` sweep: on any
-executor, resumable from a state file, the same seeds give the same numbers.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,16 +42,19 @@ from typing import Any
 
 import numpy as np
 
+from robotctl.common.seeding import generator
+from robotctl.experiments.khepera_rules import freest, right_wall_follower
+from robotctl.learners.compact import CompactConfig
 from robotctl.learners.rbf import RBFConfig
-from robotctl.loop.controller import Controller, StepRecord
+from robotctl.loop.controller import StepRecord
 from robotctl.loop.explore import ExploreConfig
 from robotctl.reward.tuning import UPAConfig
 from robotctl.runs.build import build, build_env
 from robotctl.runs.config import RunConfig, RunSpec
 from robotctl.sweeps.executors import Executor, LocalExecutor
 from robotctl.sweeps.runner import Job, run_jobs
-from robotctl.tasks.obstacle import INTEGRAL_RF, MAXIMUM_RF, ObstacleConfig
-from robotctl.tasks.wall import WallConfig
+from robotctl.tasks.obstacle import CONTACT_RF, INTEGRAL_RF, MAXIMUM_RF, ObstacleConfig
+from robotctl.tasks.wall import WALL_CONTACT_RF, WALL_RF, WallConfig
 from sim_backend.driver import SimDriver
 from sim_backend.world import ROBOT_FILTER
 
@@ -59,10 +75,25 @@ TOUCH_M = 0.001
 STEPS_PER_EPISODE = 200
 WALL_TEST_SCENARIO = "circle"
 """Where the wall-following test runs: the seed's round wall (fig. 5.14, left)."""
-OBSTACLE_VARIANTS = {"integral": (INTEGRAL_RF, 0.5, 0.1), "maximum": (MAXIMUM_RF, 0.6, 0.1)}
-"""The obstacle-avoidance variants: the RF and Dynamic-UPA's targets p+ and p-."""
-WALL_VARIANTS = {"plain": False, "dynamic_upa": True}
-"""The wall-following variants: whether Dynamic-UPA tunes the RF while it learns."""
+OBSTACLE_ARMS = ("learned", "hand_rule", "random", "seed000_maximum", "seed000_integral")
+WALL_ARMS = ("learned", "hand_rule", "plain", "dynamic_upa")
+PRESETS = {
+    "default": {"obstacle": ("learned", "hand_rule"), "wall": WALL_ARMS},
+    "seed000": {"obstacle": ("hand_rule", "seed000_integral", "seed000_maximum"),
+                "wall": ("hand_rule", "plain", "dynamic_upa")},
+}
+"""The arms each preset runs when ``arms`` is not given (``hand_rule`` is always run)."""
+SEED000_OBSTACLE = {"seed000_integral": (INTEGRAL_RF, 0.5, 0.1),
+                    "seed000_maximum": (MAXIMUM_RF, 0.6, 0.1)}
+"""Seed 000's obstacle arms: the RF and Dynamic-UPA's targets p+ and p-."""
+SEED000_EPISODES = 10
+"""Seed 000's training: 10 episodes of 200 moves (2000 iterations)."""
+LEARNED_MOVES = {"obstacle": 4000, "wall": 4000}
+"""Training moves of the ``learned`` arm, per task."""
+CURVE_MOVES = (250, 500, 1000, 1500, 2000, 3000, 4000, 6000, 8000, 12000, 16000, 20000)
+"""Training moves after which a learning arm's greedy policy is tested for its curve."""
+CRITERION = 2
+"""Contacts per 1000 greedy test moves a policy must stay at or under (its curve's criterion)."""
 
 
 def acceptable(contacts_begun: int, s6: Sequence[float], ds6: Sequence[float]) -> bool:
@@ -123,160 +154,269 @@ class Contacts:
         return contact
 
 
-def _explore(episodes: int) -> ExploreConfig:
-    return ExploreConfig(mode="epsilon", epsilon=0.5, epsilon_min=0.0,
+def _explore(episodes: int, epsilon: float) -> ExploreConfig:
+    return ExploreConfig(mode="epsilon", epsilon=epsilon, epsilon_min=0.0,
                          decay_episodes=max(1, episodes - 1), sigma=0.0)
 
 
-def _run(config: RunConfig, out: Path | None, watch: Callable[[StepRecord], None],
-         test_driver: str) -> dict:
-    """Train one configuration, then test it greedily for ``config.run.eval_episodes`` episodes
-    in ``test_driver``'s arena; the indicators of both phases."""
+def moves_to_criterion(moves: Sequence[int], collisions: Sequence[int],
+                       bar: int = CRITERION) -> int | None:
+    """The first of ``moves`` from which every later test (``collisions``, per point) has at
+    most ``bar`` contacts; None when the last has more."""
+    first = None
+    for m, c in zip(moves, collisions, strict=True):
+        if c > bar:
+            first = None
+        elif first is None:
+            first = m
+    return first
+
+
+def greedy_test(act: Callable[[np.ndarray], np.ndarray], config: RunConfig, driver: str,
+                moves: int, watch: Callable[[dict], None] | None = None) -> Contacts:
+    """Drive ``act`` (readings -> action) for ``moves`` moves in ``driver``'s arena, in the
+    evaluation episodes of ``config``'s task (their starts and noise of its seed, episode after
+    episode); its contacts. ``watch`` sees every step's info."""
+    testing = dataclasses.replace(config, run=dataclasses.replace(config.run, driver=driver))
+    contacts = Contacts()
+    with build_env(testing) as env:
+        contacts.watch(env.driver.simulation)
+        episode = 0
+        while contacts.moves < moves:
+            s, _ = env.reset(options={"episode": episode, "evaluation": True})
+            for step in range(env.task.steps_per_episode):
+                s, _, terminated, truncated, info = env.step(np.asarray(act(s), float))
+                contacts.move(first=step == 0)
+                if watch is not None:
+                    watch(info)
+                if terminated or truncated or contacts.moves >= moves:
+                    break
+            episode += 1
+    return contacts
+
+
+def _train(config: RunConfig, out: Path | None, curve: Sequence[int]) -> dict:
+    """Train ``config`` (no evaluation episodes); its final greedy policy, the policies at the
+    ``curve`` points and the seed's training indicators."""
     train = {"steps": 0, "estimator": 0.0, "reinforcement": 0.0}
-    training = dataclasses.replace(config, run=dataclasses.replace(config.run, eval_episodes=0))
-    contacts = {False: Contacts(), True: Contacts()}  # training, test
-    with build(training, out=out, force=out is not None) as r:
+    contacts = Contacts()
+    policies = {}
+    with build(config, out=out, force=out is not None) as r:
         task = r.env.task
         estimator = "rho" if "rho" in task.rf.estimators else next(iter(task.rf.estimators))
-        contacts[False].watch(r.env.driver.simulation)
+        contacts.watch(r.env.driver.simulation)
 
         def hook(record: StepRecord) -> None:
-            contacts[record.evaluation].move(record.step == 0)
-            if not record.evaluation:
-                train["steps"] += 1
-                train["estimator"] += record.info[estimator]
-                train["reinforcement"] += record.experience.reward
-            watch(record)
+            contacts.move(record.step == 0)
+            if train["steps"] in curve and record.policy is not None:
+                policies[train["steps"]] = record.policy
+            train["steps"] += 1
+            train["estimator"] += record.info[estimator]
+            train["reinforcement"] += record.experience.reward
 
         r.controller.hooks.append(hook)
         r.execute()
-        testing = dataclasses.replace(training, run=dataclasses.replace(training.run,
-                                                                        driver=test_driver))
-        with build_env(testing) as env:
-            contacts[True].watch(env.driver.simulation)
-            Controller(env=env, learner=r.thread, explorer=r.controller.explorer,
-                       seed=config.run.seed, hooks=[hook]).run(config.run.eval_episodes,
-                                                               evaluation=True)
+        policy = r.learner.snapshot()
         dynamic = r.dynamic.to_json() if r.dynamic is not None else None
         units = getattr(r.learner, "units", None)
         parameters = dict(task.rf.parameters)
     steps = max(1, train["steps"])
-    test = contacts[True]
-    return {"test_collisions": test.begun, "moves_in_contact": test.moves_in_contact,
-            "distance_m": round(test.distance_m, 4), "test_moves": test.moves,
-            "train_collisions_per_iteration": contacts[False].begun / steps,
-            "average_estimator": train["estimator"] / steps, "estimator": estimator,
-            "sum_of_reinforcements": train["reinforcement"], "units": units,
-            "parameters": parameters, "dynamic_upa": dynamic}
+    return {"policy": policy, "curve": policies, "row": {
+        "training_moves": train["steps"], "train_collisions_per_iteration": contacts.begun / steps,
+        "average_estimator": train["estimator"] / steps, "estimator": estimator,
+        "sum_of_reinforcements": train["reinforcement"], "units": units,
+        "parameters": parameters, "dynamic_upa": dynamic}}
 
 
-def _config(task: str, seed: int, episodes: int, test_moves: int, steps: int, reflexes: bool,
-            **tables) -> RunConfig:
-    spec = RunSpec(task=task, learner="rbf", episodes=episodes, seed=seed,
-                   eval_episodes=max(1, round(test_moves / steps)))
-    return RunConfig(run=spec, explore=_explore(episodes), rbf=RBFConfig(reflexes=reflexes),
-                     **tables)
+def _config(task: str, seed: int, learner: str, episodes: int, steps: int, driver: str,
+            epsilon: float, **tables: Any) -> RunConfig:
+    spec = RunSpec(task=task, learner=learner, episodes=episodes, seed=seed, eval_episodes=0,
+                   driver=driver)
+    return RunConfig(run=spec, explore=_explore(episodes, epsilon), **tables)
 
 
-def obstacle_run(variant: str, seed: int, episodes: int, test_moves: int,
-                 steps_per_episode: int, reflexes: bool, out: Path | None) -> dict:
-    """One obstacle-avoidance run of ``variant`` (of :data:`OBSTACLE_VARIANTS`): trained in
-    ``sim://obstacle``, tested in ``sim://constrained``, both with ``seed``."""
-    rf, p_plus, p_minus = OBSTACLE_VARIANTS[variant]
-    config = _config("obstacle", seed, episodes, test_moves, steps_per_episode, reflexes,
-                     obstacle=ObstacleConfig(steps_per_episode=steps_per_episode, reward=rf),
-                     upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=True))
-    config = dataclasses.replace(config, run=dataclasses.replace(
-        config.run, driver=f"sim://obstacle?seed={seed}"))
-    return _run(config, out, lambda r: None, test_driver=f"sim://constrained?seed={seed}")
+def _learning_config(task: str, arm: str, seed: int, steps: int, reflexes: bool,
+                     targets: tuple[float, float], theta: tuple[float, float] | None
+                     ) -> RunConfig:
+    """The training configuration of a learning arm of ``task``."""
+    arena = f"sim://{task}?seed={seed}"
+    if arm == "learned":
+        episodes = max(1, math.ceil(LEARNED_MOVES[task] / steps))
+        if task == "obstacle":
+            return _config(task, seed, "compact", episodes, steps, arena, 0.2,
+                           obstacle=ObstacleConfig(steps_per_episode=steps, reward=CONTACT_RF),
+                           compact=CompactConfig())
+        return _config(task, seed, "compact", episodes, steps, arena, 0.2,
+                       wall=WallConfig(steps_per_episode=steps, reward=WALL_CONTACT_RF),
+                       compact=CompactConfig(features="right_wall", mirror=False,
+                                             turns=(1.0, 0.5, 0.2, 0.0, -0.2, -0.5, -1.0)))
+    rbf = RBFConfig(reflexes=reflexes)
+    if task == "obstacle":
+        rf, p_plus, p_minus = SEED000_OBSTACLE[arm]
+        return _config(task, seed, "rbf", SEED000_EPISODES, steps, arena, 0.5, rbf=rbf,
+                       obstacle=ObstacleConfig(steps_per_episode=steps, reward=rf),
+                       upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=True))
+    rf = WALL_RF if theta is None else dataclasses.replace(
+        WALL_RF, parameters={"theta_plus": theta[0], "theta_minus": theta[1]})
+    return _config(task, seed, "rbf", SEED000_EPISODES, steps, arena, 0.5, rbf=rbf,
+                   wall=WallConfig(steps_per_episode=steps, reward=rf),
+                   upa=UPAConfig(p_plus=targets[0], p_minus=targets[1],
+                                 dynamic=arm == "dynamic_upa"))
 
 
-def wall_run(variant: str, seed: int, episodes: int, test_moves: int, steps_per_episode: int,
-             reflexes: bool, out: Path | None, targets: tuple[float, float]) -> dict:
-    """One wall-following run of ``variant`` (of :data:`WALL_VARIANTS`): trained on the
-    ``wall`` course, tested by :data:`WALL_TEST_SCENARIO`'s wall, both with ``seed``."""
-    p_plus, p_minus = targets
-    config = _config("wall", seed, episodes, test_moves, steps_per_episode, reflexes,
-                     wall=WallConfig(steps_per_episode=steps_per_episode),
-                     upa=UPAConfig(p_plus=p_plus, p_minus=p_minus,
-                                   dynamic=WALL_VARIANTS[variant]))
+def _rule(task: str, arm: str, seed: int) -> Callable[[np.ndarray], np.ndarray]:
+    """The policy of a rule arm: ``random`` (uniform turns of ``seed``'s own stream) or
+    ``hand_rule``."""
+    rng = generator(seed, "explore", 0)  # the arm trains nothing: no other use of it
+    rule = freest if task == "obstacle" else right_wall_follower
+
+    def act(s: np.ndarray) -> np.ndarray:
+        return rng.uniform(-1.0, 1.0, 1) if arm == "random" else np.array([rule(s)])
+    return act
+
+
+def arm_run(task: str, arm: str, seed: int, test_moves: int, steps_per_episode: int,
+             reflexes: bool, out: Path | None, curve: bool,
+             targets: tuple[float, float] = (0.4, 0.2),
+             theta: tuple[float, float] | None = None) -> dict:
+    """One run of ``arm`` on ``task`` ("obstacle" or "wall") with ``seed``: trained (a learning
+    arm), then tested greedily in the task's test arena; the row of the experiment's JSON."""
+    test_driver = (f"sim://constrained?seed={seed}" if task == "obstacle"
+                   else f"sim://{WALL_TEST_SCENARIO}?seed={seed}")
     s6: list[float] = []
     ds6: list[float] = []
 
-    def watch(record: StepRecord) -> None:
-        if record.evaluation:
-            s6.append(record.info["right"])
-            ds6.append(record.info["dright"])
+    def watch(info: dict) -> None:
+        if task == "wall":
+            s6.append(info["right"])
+            ds6.append(info["dright"])
 
-    row = _run(config, out, watch, test_driver=f"sim://{WALL_TEST_SCENARIO}?seed={seed}")
-    row.update(test_min_s6=float(np.min(s6)), test_mean_abs_ds6=float(np.mean(ds6)),
-               acceptable=acceptable(row["test_collisions"], s6, ds6))
+    row: dict[str, Any] = {"seed": seed}
+    if arm in ("hand_rule", "random"):
+        config = RunConfig(run=RunSpec(task=task, seed=seed), obstacle=ObstacleConfig(
+            steps_per_episode=steps_per_episode), wall=WallConfig(
+            steps_per_episode=steps_per_episode))
+        act = _rule(task, arm, seed)
+    else:
+        config = _learning_config(task, arm, seed, steps_per_episode, reflexes, targets, theta)
+        trained = _train(config, out, CURVE_MOVES if curve else ())
+        row.update(trained["row"])
+        act = trained["policy"].greedy
+        if curve:
+            moves = sorted(trained["curve"])
+            counts = [greedy_test(trained["curve"][m].greedy, config, test_driver,
+                                  test_moves).begun for m in moves]
+            moves.append(row["training_moves"])
+            counts.append(-1)  # the final test's, below
+            row["curve"] = {"training_moves": moves, "test_collisions": counts}
+    test = greedy_test(act, config, test_driver, test_moves, watch)
+    row.update(test_collisions=test.begun, moves_in_contact=test.moves_in_contact,
+               distance_m=round(test.distance_m, 4), test_moves=test.moves)
+    if "curve" in row:
+        row["curve"]["test_collisions"][-1] = test.begun
+        row["moves_to_criterion"] = moves_to_criterion(*row["curve"].values())
+    if task == "wall":
+        row.update(test_min_s6=float(np.min(s6)), test_mean_abs_ds6=float(np.mean(ds6)),
+                   acceptable=acceptable(test.begun, s6, ds6))
     return row
 
 
-def _sweep(name: str, fn: Callable[..., dict], variants: Sequence[str], runs: int, seed: int,
-           out: Path | None, executor: Executor | None, state: Path | None, force: bool,
+def _arms(task: str, arms: Sequence[str] | None, preset: str) -> list[str]:
+    chosen = list(arms) if arms else list(PRESETS[preset][task])
+    return (["hand_rule"] if "hand_rule" not in chosen else []) + chosen
+
+
+def _sweep(name: str, task: str, arms: Sequence[str], runs: int, seed: int, out: Path | None,
+           executor: Executor | None, state: Path | None, force: bool,
            describe: Callable[[str, Any], str], **kwargs: Any) -> dict[str, list[dict]]:
-    """Every (variant, seed) run of an experiment; its rows per variant, in seed order."""
-    jobs = [Job(f"{v}/seed{seed + k}", fn, dict(
-                variant=v, seed=seed + k, out=out / f"{v}-seed{seed + k}" if out else None,
-                **kwargs))
-            for v in variants for k in range(runs)]
+    """Every (arm, seed) run of an experiment; its rows per arm, in seed order."""
+    jobs = [Job(f"{a}/seed{seed + k}", arm_run, dict(
+                task=task, arm=a, seed=seed + k,
+                out=out / f"{a}-seed{seed + k}" if out and a not in ("hand_rule", "random")
+                else None, **kwargs))
+            for a in arms for k in range(runs)]
     with executor or LocalExecutor(1) as ex:
         rows = run_jobs(jobs, ex, state=state, arguments={"experiment": name, **kwargs},
                         force=force, label=name, describe=describe)
-    return {v: [rows[f"{v}/seed{seed + k}"] for k in range(runs)] for v in variants}
+    return {a: [rows[f"{a}/seed{seed + k}"] for k in range(runs)] for a in arms}
 
 
-def obstacle_avoidance(*, runs: int, seed: int, episodes: int, test_moves: int = 1000,
+def _table(rows: list[dict], runs: int) -> dict:
+    """An arm's JSON object: the per-run lists and every run's details."""
+    table: dict[str, Any] = {"runs": runs}
+    for key in ("test_collisions", "moves_in_contact", "distance_m"):
+        table[key] = [r[key] for r in rows]
+    c = table["test_collisions"]
+    table.update(zero_runs=sum(x == 0 for x in c), median=float(np.median(c)), max=max(c))
+    if "moves_to_criterion" in rows[0]:
+        table["moves_to_criterion"] = [r["moves_to_criterion"] for r in rows]
+        table["curve"] = {"training_moves": rows[0]["curve"]["training_moves"],
+                          "test_collisions": [r["curve"]["test_collisions"] for r in rows]}
+    table["details"] = rows
+    return table
+
+
+def obstacle_avoidance(*, runs: int, seed: int, arms: Sequence[str] | None = None,
+                       preset: str = "default", test_moves: int = 1000,
                        steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
-                       reflexes: bool = False, executor: Executor | None = None,
-                       state: Path | None = None, force: bool = False) -> dict:
-    """``{"integral": {...}, "maximum": {...}}``, each with ``test_collisions`` per run and
-    ``details``: every run's test and training indicators and Dynamic-UPA trajectory.
+                       reflexes: bool = False, curve: bool = True,
+                       executor: Executor | None = None, state: Path | None = None,
+                       force: bool = False) -> dict:
+    """One object per arm (:data:`OBSTACLE_ARMS`; ``hand_rule`` always), each with per-run
+    ``test_collisions`` (contacts begun over ``test_moves`` greedy moves in ``constrained``),
+    ``moves_in_contact``, ``distance_m`` (m), and for learning arms the curve over training moves.
 
     Args:
-        runs: runs per variant, with seeds ``seed``, ``seed + 1``, ...
-        episodes, test_moves, steps_per_episode: training episodes, greedy test moves, moves
-            per episode.
-        out: a folder to keep every run's run directory in (None: none kept).
-        reflexes: train with the RBF learner's learning reflexes.
+        runs: runs per arm, with seeds ``seed``, ``seed + 1``, ...
+        arms: which arms (default: the ``preset``'s, of :data:`PRESETS`).
+        test_moves, steps_per_episode: greedy test moves, moves per episode.
+        out: a folder to keep every learning run's run directory in (None: none kept).
+        reflexes: train the seed's RBF arms with its learning reflexes.
+        curve: test each learning arm's policy at :data:`CURVE_MOVES` too.
         executor: where the runs run (default: one after the other in this process).
         state, force: the sweep's state file, and whether to start over
             (:func:`~robotctl.sweeps.runner.run_jobs`).
     """
     def describe(key: str, row: dict) -> str:
-        return f"{key}: {row['test_collisions']} collisions, {row['units']} units"
+        return (f"{key}: {row['test_collisions']} contacts, {row['moves_in_contact']} moves in "
+                f"contact, {row['distance_m']:.2f} m")
 
-    rows = _sweep("obstacle-avoidance", obstacle_run, list(OBSTACLE_VARIANTS), runs, seed, out,
-                  executor, state, force, describe, episodes=episodes, test_moves=test_moves,
-                  steps_per_episode=steps_per_episode, reflexes=reflexes)
-    return {name: {"p_plus": p_plus, "p_minus": p_minus, "runs": runs,
-                   "test_collisions": [r["test_collisions"] for r in rows[name]],
-                   "details": rows[name]}
-            for name, (_, p_plus, p_minus) in OBSTACLE_VARIANTS.items()}
+    chosen = _arms("obstacle", arms, preset)
+    rows = _sweep("obstacle-avoidance", "obstacle", chosen, runs, seed, out, executor, state,
+                  force, describe, test_moves=test_moves, steps_per_episode=steps_per_episode,
+                  reflexes=reflexes, curve=curve)
+    result: dict[str, Any] = {"test_arena": "constrained", "criterion": CRITERION}
+    for arm in chosen:
+        result[arm] = _table(rows[arm], runs)
+        if arm in SEED000_OBSTACLE:
+            result[arm].update(p_plus=SEED000_OBSTACLE[arm][1], p_minus=SEED000_OBSTACLE[arm][2])
+    return result
 
 
-def wall_following(*, runs: int, seed: int, episodes: int, test_moves: int = 400,
+def wall_following(*, runs: int, seed: int, arms: Sequence[str] | None = None,
+                   preset: str = "default", test_moves: int = WALL_ACCEPTANCE["test_moves"],
                    steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
                    reflexes: bool = False, targets: tuple[float, float] = (0.4, 0.2),
+                   theta: tuple[float, float] | None = None, curve: bool = False,
                    executor: Executor | None = None, state: Path | None = None,
                    force: bool = False) -> dict:
-    """``{"plain": {"runs", "acceptable"}, "dynamic_upa": {"runs", "acceptable"}}`` with every
-    run's test figures; ``targets``: Dynamic-UPA's p+ and p-; the other arguments as
-    :func:`obstacle_avoidance`'s."""
+    """One object per arm (:data:`WALL_ARMS`; ``hand_rule`` always), each ``{"runs",
+    "acceptable", ...}`` under :data:`WALL_ACCEPTANCE` (written into the result);
+    ``targets``: Dynamic-UPA's p+ and p-; ``theta``: the seed arms' initial (theta+, theta-)
+    (default the seed's 0.3, 0.05); the other arguments as :func:`obstacle_avoidance`'s."""
     def describe(key: str, row: dict) -> str:
-        return (f"{key}: acceptable {row['acceptable']} (collisions {row['test_collisions']}, "
+        return (f"{key}: acceptable {row['acceptable']} (contacts {row['test_collisions']}, "
                 f"min s6 {row['test_min_s6']:.3f}, mean |ds6| {row['test_mean_abs_ds6']:.3f})")
 
-    rows = _sweep("wall-following", wall_run, list(WALL_VARIANTS), runs, seed, out, executor,
-                  state, force, describe, episodes=episodes, test_moves=test_moves,
-                  steps_per_episode=steps_per_episode, reflexes=reflexes,
-                  targets=tuple(targets))
-    results: dict[str, Any] = {"test_arena": WALL_TEST_SCENARIO, "acceptance": WALL_ACCEPTANCE}
-    for name, dynamic in WALL_VARIANTS.items():
-        results[name] = {"runs": runs, "acceptable": sum(r["acceptable"] for r in rows[name]),
-                         "details": rows[name]}
-        if dynamic:
-            results[name].update(p_plus=targets[0], p_minus=targets[1])
-    return results
+    chosen = _arms("wall", arms, preset)
+    rows = _sweep("wall-following", "wall", chosen, runs, seed, out, executor, state, force,
+                  describe, test_moves=test_moves, steps_per_episode=steps_per_episode,
+                  reflexes=reflexes, curve=curve, targets=tuple(targets),
+                  theta=tuple(theta) if theta else None)
+    result: dict[str, Any] = {"test_arena": WALL_TEST_SCENARIO, "acceptance": WALL_ACCEPTANCE}
+    for arm in chosen:
+        result[arm] = {**_table(rows[arm], runs),
+                       "acceptable": sum(r["acceptable"] for r in rows[arm])}
+        if arm == "dynamic_upa":
+            result[arm].update(p_plus=targets[0], p_minus=targets[1])
+    return result
