@@ -6,8 +6,9 @@ give the same numbers). Arms:
 
 * ``learned``: the default learner, Q-learning on a compact IR state
   (:mod:`robotctl.learners.compact`) with the contact-penalising RFs (:data:`~robotctl.tasks.
-  obstacle.CONTACT_RF`, :data:`~robotctl.tasks.wall.WALL_CONTACT_RF`), trained for
-  :data:`LEARNED_MOVES` moves;
+  obstacle.CONTACT_RF`; :data:`~robotctl.tasks.wall.WALL_CONTACT_RF` with theta+ at the
+  acceptance rule's 0.03, so only a steady right sensor is rewarded), trained for
+  :data:`LEARNED_MOVES` moves, epsilon from 0.5;
 * ``hand_rule``: a hand-written rule (:mod:`robotctl.experiments.khepera_rules`: ``freest``,
   ``right_wall_follower``), nothing learned;
 * ``random`` (obstacle): uniform random turns;
@@ -88,7 +89,7 @@ SEED000_OBSTACLE = {"seed000_integral": (INTEGRAL_RF, 0.5, 0.1),
 """Seed 000's obstacle arms: the RF and Dynamic-UPA's targets p+ and p-."""
 SEED000_EPISODES = 10
 """Seed 000's training: 10 episodes of 200 moves (2000 iterations)."""
-LEARNED_MOVES = {"obstacle": 4000, "wall": 4000}
+LEARNED_MOVES = {"obstacle": 4000, "wall": 12000}
 """Training moves of the ``learned`` arm, per task."""
 CURVE_MOVES = (250, 500, 1000, 1500, 2000, 3000, 4000, 6000, 8000, 12000, 16000, 20000)
 """Training moves after which a learning arm's greedy policy is tested for its curve."""
@@ -243,11 +244,13 @@ def _learning_config(task: str, arm: str, seed: int, steps: int, reflexes: bool,
     if arm == "learned":
         episodes = max(1, math.ceil(LEARNED_MOVES[task] / steps))
         if task == "obstacle":
-            return _config(task, seed, "compact", episodes, steps, arena, 0.2,
+            return _config(task, seed, "compact", episodes, steps, arena, 0.5,
                            obstacle=ObstacleConfig(steps_per_episode=steps, reward=CONTACT_RF),
                            compact=CompactConfig())
-        return _config(task, seed, "compact", episodes, steps, arena, 0.2,
-                       wall=WallConfig(steps_per_episode=steps, reward=WALL_CONTACT_RF),
+        smooth = dataclasses.replace(WALL_CONTACT_RF, parameters={
+            **WALL_CONTACT_RF.parameters, "theta_plus": WALL_ACCEPTANCE["max_mean_abs_ds6"]})
+        return _config(task, seed, "compact", episodes, steps, arena, 0.5,
+                       wall=WallConfig(steps_per_episode=steps, reward=smooth),
                        compact=CompactConfig(features="right_wall", mirror=False,
                                              turns=(1.0, 0.5, 0.2, 0.0, -0.2, -0.5, -1.0)))
     rbf = RBFConfig(reflexes=reflexes)
