@@ -114,8 +114,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="also draw each condition's share of goal episodes per episode")
     add_sweep_arguments(c)
     c.set_defaults(_experiment=_corridor)
-    for name, example, arms in (("wall-following", WALL_EXAMPLE, WALL_ARMS),
-                                ("obstacle-avoidance", OBSTACLE_EXAMPLE, OBSTACLE_ARMS)):
+    for name, example, arms, seed000 in (
+        ("wall-following", WALL_EXAMPLE, WALL_ARMS, "plain Q-learning vs Dynamic-UPA"),
+        ("obstacle-avoidance", OBSTACLE_EXAMPLE, OBSTACLE_ARMS,
+         "the integral vs the maximum IR estimator"),
+    ):
         task = "wall" if name == "wall-following" else "obstacle"
         k = sub.add_parser(
             name,
@@ -123,7 +126,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
             "seed 000's configuration",
             description=textwrap.fill(
                 f"The simulated Khepera's {name}, arm against arm over seeds S..S+N-1: "
-                f"{', '.join(arms)}. Writes one JSON object per arm (the hand rule's always) "
+                f"{', '.join(arms)} (seed 000's: {seed000}). Writes one JSON object per arm "
+                "(the hand rule's always) "
                 "and a PNG of the Dynamic-UPA observers and theta over time (the first run of "
                 "each arm that has them).", 88),
             epilog=f"example: {example}",
@@ -138,6 +142,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         k.add_argument("--preset", choices=tuple(PRESETS), default="default",
                        help="default arms: 'default', or 'seed000' (seed 000's RFs, RBF network "
                        f"and Dynamic-UPA comparison: {','.join(PRESETS['seed000'][task])})")
+        k.add_argument("--episodes", type=int, default=None,
+                       help="training episodes of 200 moves of every learning arm (default: "
+                       "each arm's own: learned 20 for obstacle, 60 for wall; seed 000's 10)")
         k.add_argument("--json", type=Path, required=True, help="where to write the table")
         k.add_argument("--plot", type=Path, default=None,
                        help="PNG of observers and theta (default: the JSON's name with .png)")
@@ -249,11 +256,12 @@ def _khepera(args: argparse.Namespace) -> int:
     plot = args.plot or args.json.with_suffix(".png")
     check_out(args.json, [], "--json")
     check_out(plot, [args.json], "--plot")
-    if args.runs < 1:
-        raise ConfigError(f"--runs: expected an integer >= 1, got {args.runs}")
+    for flag, value in (("--runs", args.runs), ("--episodes", args.episodes)):
+        if value is not None and value < 1:
+            raise ConfigError(f"{flag}: expected an integer >= 1, got {value}")
     if args.seed < 0:
         raise ConfigError(f"--seed: expected an integer >= 0, got {args.seed}")
-    extra: dict = {"curve": args.curve}
+    extra: dict = {"curve": args.curve, "episodes": args.episodes}
     if args.arms is not None:
         arms = [a.strip() for a in args.arms.split(",")]
         unknown = [a for a in arms if a not in args._arms]

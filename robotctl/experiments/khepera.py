@@ -237,12 +237,13 @@ def _config(task: str, seed: int, learner: str, episodes: int, steps: int, drive
 
 
 def _learning_config(task: str, arm: str, seed: int, steps: int, reflexes: bool,
-                     targets: tuple[float, float], theta: tuple[float, float] | None
-                     ) -> RunConfig:
-    """The training configuration of a learning arm of ``task``."""
+                     targets: tuple[float, float], theta: tuple[float, float] | None,
+                     episodes: int | None = None) -> RunConfig:
+    """The training configuration of a learning arm of ``task`` (``episodes``: its training
+    episodes; None: the arm's own, :data:`LEARNED_MOVES` or :data:`SEED000_EPISODES`)."""
     arena = f"sim://{task}?seed={seed}"
     if arm == "learned":
-        episodes = max(1, math.ceil(LEARNED_MOVES[task] / steps))
+        episodes = episodes or max(1, math.ceil(LEARNED_MOVES[task] / steps))
         if task == "obstacle":
             return _config(task, seed, "compact", episodes, steps, arena, 0.5,
                            obstacle=ObstacleConfig(steps_per_episode=steps, reward=CONTACT_RF),
@@ -256,12 +257,12 @@ def _learning_config(task: str, arm: str, seed: int, steps: int, reflexes: bool,
     rbf = RBFConfig(reflexes=reflexes)
     if task == "obstacle":
         rf, p_plus, p_minus = SEED000_OBSTACLE[arm]
-        return _config(task, seed, "rbf", SEED000_EPISODES, steps, arena, 0.5, rbf=rbf,
-                       obstacle=ObstacleConfig(steps_per_episode=steps, reward=rf),
+        return _config(task, seed, "rbf", episodes or SEED000_EPISODES, steps, arena, 0.5,
+                       rbf=rbf, obstacle=ObstacleConfig(steps_per_episode=steps, reward=rf),
                        upa=UPAConfig(p_plus=p_plus, p_minus=p_minus, dynamic=True))
     rf = WALL_RF if theta is None else dataclasses.replace(
         WALL_RF, parameters={"theta_plus": theta[0], "theta_minus": theta[1]})
-    return _config(task, seed, "rbf", SEED000_EPISODES, steps, arena, 0.5, rbf=rbf,
+    return _config(task, seed, "rbf", episodes or SEED000_EPISODES, steps, arena, 0.5, rbf=rbf,
                    wall=WallConfig(steps_per_episode=steps, reward=rf),
                    upa=UPAConfig(p_plus=targets[0], p_minus=targets[1],
                                  dynamic=arm == "dynamic_upa"))
@@ -281,7 +282,7 @@ def _rule(task: str, arm: str, seed: int) -> Callable[[np.ndarray], np.ndarray]:
 def arm_run(task: str, arm: str, seed: int, test_moves: int, steps_per_episode: int,
              reflexes: bool, out: Path | None, curve: bool,
              targets: tuple[float, float] = (0.4, 0.2),
-             theta: tuple[float, float] | None = None) -> dict:
+             theta: tuple[float, float] | None = None, episodes: int | None = None) -> dict:
     """One run of ``arm`` on ``task`` ("obstacle" or "wall") with ``seed``: trained (a learning
     arm), then tested greedily in the task's test arena; the row of the experiment's JSON."""
     test_driver = (f"sim://constrained?seed={seed}" if task == "obstacle"
@@ -301,7 +302,8 @@ def arm_run(task: str, arm: str, seed: int, test_moves: int, steps_per_episode: 
             steps_per_episode=steps_per_episode))
         act = _rule(task, arm, seed)
     else:
-        config = _learning_config(task, arm, seed, steps_per_episode, reflexes, targets, theta)
+        config = _learning_config(task, arm, seed, steps_per_episode, reflexes, targets, theta,
+                                  episodes)
         trained = _train(config, out, CURVE_MOVES if curve else ())
         row.update(trained["row"])
         act = trained["policy"].greedy
@@ -363,8 +365,8 @@ def obstacle_avoidance(*, runs: int, seed: int, arms: Sequence[str] | None = Non
                        preset: str = "default", test_moves: int = 1000,
                        steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
                        reflexes: bool = False, curve: bool = True,
-                       executor: Executor | None = None, state: Path | None = None,
-                       force: bool = False) -> dict:
+                       episodes: int | None = None, executor: Executor | None = None,
+                       state: Path | None = None, force: bool = False) -> dict:
     """One object per arm (:data:`OBSTACLE_ARMS`; ``hand_rule`` always), each with per-run
     ``test_collisions`` (contacts begun over ``test_moves`` greedy moves in ``constrained``),
     ``moves_in_contact``, ``distance_m`` (m), and for learning arms the curve over training moves.
@@ -376,6 +378,7 @@ def obstacle_avoidance(*, runs: int, seed: int, arms: Sequence[str] | None = Non
         out: a folder to keep every learning run's run directory in (None: none kept).
         reflexes: train the seed's RBF arms with its learning reflexes.
         curve: test each learning arm's policy at :data:`CURVE_MOVES` too.
+        episodes: training episodes of every learning arm (None: each arm's own).
         executor: where the runs run (default: one after the other in this process).
         state, force: the sweep's state file, and whether to start over
             (:func:`~robotctl.sweeps.runner.run_jobs`).
@@ -387,7 +390,7 @@ def obstacle_avoidance(*, runs: int, seed: int, arms: Sequence[str] | None = Non
     chosen = _arms("obstacle", arms, preset)
     rows = _sweep("obstacle-avoidance", "obstacle", chosen, runs, seed, out, executor, state,
                   force, describe, test_moves=test_moves, steps_per_episode=steps_per_episode,
-                  reflexes=reflexes, curve=curve)
+                  reflexes=reflexes, curve=curve, episodes=episodes)
     result: dict[str, Any] = {"test_arena": "constrained", "criterion": CRITERION}
     for arm in chosen:
         result[arm] = _table(rows[arm], runs)
@@ -401,8 +404,8 @@ def wall_following(*, runs: int, seed: int, arms: Sequence[str] | None = None,
                    steps_per_episode: int = STEPS_PER_EPISODE, out: Path | None = None,
                    reflexes: bool = False, targets: tuple[float, float] = (0.4, 0.2),
                    theta: tuple[float, float] | None = None, curve: bool = False,
-                   executor: Executor | None = None, state: Path | None = None,
-                   force: bool = False) -> dict:
+                   episodes: int | None = None, executor: Executor | None = None,
+                   state: Path | None = None, force: bool = False) -> dict:
     """One object per arm (:data:`WALL_ARMS`; ``hand_rule`` always), each ``{"runs",
     "acceptable", ...}`` under :data:`WALL_ACCEPTANCE` (written into the result);
     ``targets``: Dynamic-UPA's p+ and p-; ``theta``: the seed arms' initial (theta+, theta-)
@@ -415,7 +418,7 @@ def wall_following(*, runs: int, seed: int, arms: Sequence[str] | None = None,
     rows = _sweep("wall-following", "wall", chosen, runs, seed, out, executor, state, force,
                   describe, test_moves=test_moves, steps_per_episode=steps_per_episode,
                   reflexes=reflexes, curve=curve, targets=tuple(targets),
-                  theta=tuple(theta) if theta else None)
+                  theta=tuple(theta) if theta else None, episodes=episodes)
     result: dict[str, Any] = {"test_arena": WALL_TEST_SCENARIO, "acceptance": WALL_ACCEPTANCE}
     for arm in chosen:
         result[arm] = {**_table(rows[arm], runs),
