@@ -22,7 +22,7 @@ def test_upa_writes_the_result_and_sim_runs_with_it(tmp_path, capsys):
         assert key in r
     assert r["iterations"] <= 60 and len(r["trajectory"]) == r["iterations"]
     assert r["parameters"] == {"theta_plus": r["theta_plus"], "theta_minus": r["theta_minus"]}
-    assert r["reward"]["negative"] == "rho > theta_minus"
+    assert r["reward"]["negative"] == "contact > 0.5 or near > theta_minus"  # CONTACT_RF
     run = tmp_path / "run"
     assert main(["sim", "--task", "obstacle", "--learner", "random", "--episodes", "1",
                  "--eval-episodes", "0", "--seed", "0", "--rf-params", str(out),
