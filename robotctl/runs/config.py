@@ -37,6 +37,7 @@ from robotctl.common.checks import (
 )
 from robotctl.errors import ConfigError
 from robotctl.learners import LEARNERS
+from robotctl.learners.compact import CompactConfig
 from robotctl.learners.rbf import RBFConfig
 from robotctl.learners.table import RasterConfig
 from robotctl.learners.tabular import TabularConfig
@@ -167,6 +168,7 @@ class RunConfig:
     raster: RasterConfig = field(default_factory=RasterConfig)
     rbf: RBFConfig = field(default_factory=RBFConfig)
     tabular: TabularConfig = field(default_factory=TabularConfig)
+    compact: CompactConfig = field(default_factory=CompactConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
     upa: UPAConfig = field(default_factory=UPAConfig)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
