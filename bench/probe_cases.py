@@ -266,7 +266,7 @@ BASES: dict[str, tuple[list[str] | None, dict[str, object]]] = {
     "tune-rf": (["tune-rf", "--task", "obstacle", "--iterations", "30", "--check-window", "20",
                  "--measure", "20", "--json", "rf.json"], {}),
     "teleop": (None, {}),
-    "experiment corridor": (["experiment", "corridor", "--alphas", "0.5", "--trials", "1",
+    "experiment corridor": (["experiment", "corridor", "--alphas", "0.5", "--runs", "1",
                              "--episodes", "1", "--p-supervisor", "0.5", "--workers", "1",
                              "--json", "c.json"], {}),
     "experiment wall-following": (["experiment", "wall-following", "--runs", "1", "--episodes",

@@ -215,7 +215,9 @@ def test_experiment_command_writes_the_issue_json_shape_and_a_plot(tmp_path, cap
 @pytest.mark.parametrize("args, message", [
     (["--alphas", "0.5,x"], "--alphas: expected comma-separated numbers"),
     (["--p-supervisor", "1.5"], "--p-supervisor: expected numbers in [0, 1]"),
-    (["--trials", "0"], "--trials and --episodes: expected integers >= 1"),
+    (["--runs", "0"], "--runs and --episodes: expected integers >= 1"),
+    (["--trials", "0"], "--runs and --episodes: expected integers >= 1"),
+    (["--seed", "-1"], "--seed: expected an integer >= 0, got -1"),
 ])
 def test_experiment_command_rejects_bad_options_in_one_line(tmp_path, capsys, args, message):
     assert main(["experiment", "corridor", *args, "--json", str(tmp_path / "x.json")]) == 1
@@ -244,3 +246,15 @@ def test_experiment_help_says_what_each_study_does_with_an_example(capsys, argv,
     out = capsys.readouterr().out
     for text in says:
         assert text in out
+
+
+def test_the_corridor_study_takes_runs_and_a_seed_as_every_experiment(tmp_path):
+    def trials(*argv: str) -> list[dict]:
+        out = tmp_path / f"c{len(list(tmp_path.iterdir()))}.json"
+        assert main(["experiment", "corridor", "--alphas", "0.5", "--episodes", "2",
+                     "--p-supervisor", "0.5", "--workers", "1", "--json", str(out), *argv]) == 0
+        return json.loads(out.read_text())["conditions"][0]["per_trial"]
+
+    two = trials("--runs", "2", "--seed", "3")
+    assert len(two) == 2 and two[0] != two[1]
+    assert trials("--runs", "1", "--seed", "4") == two[1:], "trial k has seed --seed + k"

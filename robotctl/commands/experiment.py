@@ -44,7 +44,7 @@ from robotctl.sweeps.runner import state_path
 HELP = ("reproduce the seeds' experiments in the simulator: the supervised corridor study "
         "(corridor), the Khepera tasks arm against arm (wall-following, obstacle-avoidance) or "
         "seed 000's arm's bound avoidance (arm-bounds)")
-EXAMPLE = ("robotctl experiment corridor --alphas 0.1,0.5,0.9 --trials 5 --episodes 15 "
+EXAMPLE = ("robotctl experiment corridor --alphas 0.1,0.5,0.9 --runs 5 --seed 0 --episodes 15 "
            "--p-supervisor 0.5 --json corridor.json")
 WALL_EXAMPLE = "robotctl experiment wall-following --runs 10 --seed 0 --json wall.json"
 OBSTACLE_EXAMPLE = ("robotctl experiment obstacle-avoidance --runs 10 --seed 0 "
@@ -98,7 +98,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     c.add_argument("--alphas", default="0.1,0.5,0.9", help="learning rates, comma-separated")
-    c.add_argument("--trials", type=int, default=5, help="trials per condition (seeds 0..N-1)")
+    c.add_argument("--runs", "--trials", dest="trials", type=int, default=5,
+                   help="trials per condition, as every experiment's --runs (default 5)")
+    c.add_argument("--seed", type=int, default=0,
+                   help="seed of the first trial; trial k: seed + k (default 0)")
     c.add_argument("--episodes", type=int, default=15, help="episodes per trial")
     c.add_argument("--obstacles", action="store_true",
                    help="the robustness course (a trashcan and a chair in the corridors)")
@@ -208,7 +211,9 @@ def _corridor(args: argparse.Namespace) -> int:
     alphas = _numbers(args.alphas, "--alphas", 1e-9, 1.0)
     shares = _numbers(args.p_supervisor, "--p-supervisor", 0.0, 1.0)
     if args.trials < 1 or args.episodes < 1:
-        raise ConfigError("--trials and --episodes: expected integers >= 1")
+        raise ConfigError("--runs and --episodes: expected integers >= 1")
+    if args.seed < 0:
+        raise ConfigError(f"--seed: expected an integer >= 0, got {args.seed}")
     inputs = [p for p in (args.supervisor, args.config) if p]
     check_out(args.json, inputs, "--json")
     check_executor_arguments(args)
@@ -226,7 +231,8 @@ def _corridor(args: argparse.Namespace) -> int:
             print(f"supervisor: systematic fill + the scripted route ({outcome or 'no goal'})",
                   file=sys.stderr)
         with open_executor_of(args) as executor:
-            results = study(base, alphas=alphas, trials=args.trials, episodes=args.episodes,
+            results = study(base, alphas=alphas, trials=args.trials, seed=args.seed,
+                            episodes=args.episodes,
                             obstacles=args.obstacles, p_supervisors=shares,
                             supervisor=supervisor, executor=executor, state=state,
                             force=args.force)

@@ -2,11 +2,11 @@
 
 Per condition (alpha, environment, p_supervisor): ``trials`` runs of ``episodes`` episodes
 through :func:`robotctl.runs.build.build`, the tabular learner with the supervisor, Q carried over
-between a trial's episodes; trial ``k`` has seed ``k``. The supervisor-only baseline is one
-episode per trial with ``p_supervisor = 1``. Times are the simulated time from the start to the
-terminal state, s. A condition's ``supervisor_match`` is the fraction, averaged over trials, of
-the trial's frequently visited states (visited at least ``FREQUENT_VISITS`` times) where the
-final greedy policy agrees with the supervisor table.
+between a trial's episodes; trial ``k`` has seed ``seed + k`` (``--seed``, default 0). The
+supervisor-only baseline is one episode per trial with ``p_supervisor = 1``. Times are the
+simulated time from the start to the terminal state, s. A condition's ``supervisor_match`` is
+the fraction, averaged over trials, of the trial's frequently visited states (visited at least
+``FREQUENT_VISITS`` times) where the final greedy policy agrees with the supervisor table.
 
 The supervisor table is the systematic fill plus one remote-controlled run: a file from
 ``robotctl teleop --record``, or by default :func:`record_route` driving
@@ -122,13 +122,15 @@ def study(
     trials: int,
     episodes: int,
     obstacles: bool,
+    seed: int = 0,
     p_supervisors: Sequence[float],
     supervisor: Path,
     executor: Executor | None = None,
     state: Path | None = None,
     force: bool = False,
 ) -> dict:
-    """The baseline and every (p_supervisor, alpha) condition; the JSON of the command.
+    """The baseline and every (p_supervisor, alpha) condition; the JSON of the command. Trial
+    ``k`` of every condition has seed ``seed + k``.
 
     Every trial is one job of a :mod:`robotctl.sweeps.runner` sweep on ``executor`` (default:
     one after the other in this process), resumable from ``state`` (``force``: start over).
@@ -138,13 +140,14 @@ def study(
                                supervisor=supervisor, episodes=n, seed=seed)
 
     conditions = [(p, alpha) for p in p_supervisors for alpha in alphas]
-    jobs = [Job(f"baseline/trial{k}", run_trial, {"config": config(base.tabular.alpha, 1.0, 1, k)})
+    jobs = [Job(f"baseline/trial{k}", run_trial,
+                {"config": config(base.tabular.alpha, 1.0, 1, seed + k)})
             for k in range(trials)]
     jobs += [Job(f"p_supervisor {p:g}/alpha {alpha:g}/trial{k}", run_trial,
-                 {"config": config(alpha, p, episodes, k)})
+                 {"config": config(alpha, p, episodes, seed + k)})
              for p, alpha in conditions for k in range(trials)]
     arguments = {"experiment": "corridor", "config": base.to_json(), "alphas": list(alphas),
-                 "trials": trials, "episodes": episodes, "obstacles": obstacles,
+                 "trials": trials, "seed": seed, "episodes": episodes, "obstacles": obstacles,
                  "p_supervisors": list(p_supervisors),
                  "supervisor_sha256": hashlib.sha256(Path(supervisor).read_bytes()).hexdigest()}
 
