@@ -364,7 +364,8 @@ class AsebaLink:
             with self._write_lock:
                 self.transport.write(frame)
         except OSError as e:
-            raise self._lose(f"write failed: {e}") from e
+            # the same words as a failed read: whichever end notices first, one message
+            raise self._lose(f"link lost (unplugged, or the other end closed?): {e}") from e
 
     def emit(self, event: int, args: Sequence[int] = ()) -> None:
         """Send user event ``event`` (0..0x7FFF) with i16 ``args``."""

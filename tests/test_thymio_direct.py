@@ -272,7 +272,7 @@ def test_a_silent_node_is_dead_within_a_second_and_revives(tmp_path: Path) -> No
             finally:
                 pg.pause(False)
             deadline = time.monotonic() + 3
-            while "dead" in repr(drv):
+            while repr(drv).endswith(" dead>"):  # its state, not the URL's dead_s
                 assert time.monotonic() < deadline, "never answered again"
                 time.sleep(0.05)
             drv.set_wheels(0.1, 0.1)

@@ -299,13 +299,15 @@ def test_a_checkpoint_from_before_adam_and_rectifiers_is_refused_by_name(tmp_pat
 
 
 def test_registry_makes_every_learner_and_checks_configs():
-    assert LEARNERS == ("wirefit", "raster", "rbf", "random", "tabular")
-    for name in LEARNERS[:4]:  # "tabular" takes a discrete task's mask: tests/test_corridor.py
-        dim = 1 if name == "rbf" else 2  # the growing RBF network learns a scalar action
-        policy = make_learner(name, 2, dim, seed=0).snapshot()
-        action = policy.greedy(np.array([0.5, 0.5]))
+    assert LEARNERS == ("wirefit", "raster", "rbf", "random", "tabular", "compact")
+    for name in (*LEARNERS[:4], "compact"):  # "tabular" takes a discrete task's mask
+        dim = 1 if name in ("rbf", "compact") else 2  # these two learn a scalar action
+        states = 8 if name == "compact" else 2  # compact reads a Khepera's eight IR readings
+        policy = make_learner(name, states, dim, seed=0).snapshot()
+        state = np.full(states, 0.5)
+        action = policy.greedy(state)
         assert action.shape == (dim,) and np.all(np.abs(action) <= 1)
-        assert policy.q_values(np.array([0.5, 0.5]), np.zeros((3, dim))).shape == (3,)
+        assert policy.q_values(state, np.zeros((3, dim))).shape == (3,)
     with pytest.raises(ConfigError, match="unknown 'td3'"):
         make_learner("td3", 2, 2)
     with pytest.raises(ConfigError, match="'tabular' needs a task with discrete states"):
