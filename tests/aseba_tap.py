@@ -171,6 +171,11 @@ class Tap:
         with self._lock:
             self._drop += count
 
+    def dropping(self) -> int:
+        """How many replies are still to be lost (0: the last loss has happened)."""
+        with self._lock:
+            return self._drop
+
     def cut(self) -> float:
         """Pull the cable: close the driver's side now (the tap still watches the robot);
         the monotonic time of the cut."""

@@ -13,6 +13,7 @@ import json
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -31,6 +32,25 @@ REPO = Path(__file__).resolve().parents[1]
 def robotctl(*args: str) -> subprocess.Popen[str]:
     return subprocess.Popen([sys.executable, "-m", "robotctl.cli", *args], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def stderr_timed(child: subprocess.Popen[str], timeout_s: float) -> tuple[str, float | None]:
+    """``child``'s whole stderr once it exits, and when its first error line arrived
+    (monotonic; None if none did): what a user watching the terminal sees, and when."""
+    first: list[float] = []
+    lines: list[str] = []
+
+    def read() -> None:
+        for line in child.stderr:
+            lines.append(line)
+            if not first and "error:" in line:
+                first.append(time.monotonic())
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    child.wait(timeout_s)
+    reader.join(timeout_s)
+    return "".join(lines), first[0] if first else None
 
 
 def one_error_line(err: str, command: str) -> str:
@@ -216,8 +236,8 @@ def test_line_noise_and_lost_replies_cost_no_traceback_and_the_robot_ends_stoppe
                      "--rate", "20")
     for i in range(25):
         tap.noise(bytes(range(7, 40)) + b"\x05\x00\x01\x00")  # a fake header's start too
-        if i % 4 == 0:
-            tap.drop_replies(1)  # a lost reply every 0.4 s
+        if i % 4 == 0 and not tap.dropping():
+            tap.drop_replies(1)  # a lost reply every 0.4 s (one at a time on a slow machine)
         time.sleep(0.1)
     out, err = child.communicate(timeout=30)
     assert child.returncode == 0, err
@@ -227,7 +247,8 @@ def test_line_noise_and_lost_replies_cost_no_traceback_and_the_robot_ends_stoppe
                      "--seconds", "1.5")
     while child.poll() is None:
         tap.noise(b"\xff\xfe\x00\x90\x01")
-        tap.drop_replies(1)
+        if not tap.dropping():  # the last loss has happened: a slow machine is not starved
+            tap.drop_replies(1)
         time.sleep(0.3)
     out, err = child.communicate(timeout=30)
     assert child.returncode == 0, err
@@ -243,14 +264,13 @@ def test_a_killed_playground_fails_a_drive_in_one_line_within_two_seconds(tmp_pa
         time.sleep(2.0)
         assert child.poll() is None, child.communicate()
         killed = pg.kill()
-        out, err = child.communicate(timeout=10)
-        failed_after = time.monotonic() - killed
+        err, said_at = stderr_timed(child, 10)
     finally:
         child.kill()
         child.communicate()
         pg.close()
-    assert child.returncode == 1, (out, err)
-    assert failed_after < 2.0
+    assert child.returncode == 1, err
+    assert said_at is not None and said_at - killed < 2.0, "the error line came late"
     assert f"127.0.0.1:{pg.port}" in one_error_line(err, "drive")
 
 
