@@ -7,6 +7,7 @@ a refused NaN is clean, a run that never ends is killed at the limit and counted
 from __future__ import annotations
 
 import json
+import re
 import time
 
 from bench.probe import Probe, _error_line, _store_loss, _tree, judge, main
@@ -85,13 +86,18 @@ def test_real_cases_in_forks(tmp_path):
     t0 = time.monotonic()
     out = _run(tmp_path, [nan, forever, base], timeout_s=4.0)
     assert out["nan"].reasons == [] and out["nan"].rc == 1, out["nan"]
-    # a command that waits for ever is killed at the limit, and again at twice the limit: it
-    # used little CPU, so the first time might have been a starved machine
+    # a command that waits for ever is killed at the limit; if it used under a quarter of the
+    # limit in CPU (a starved machine, perhaps) it is tried again at twice the limit, so it is
+    # killed after 8 s, or after 4 s having used at least 1 s of CPU (an emulated interpreter's
+    # start can, and then the retry rule must not fire)
     (why,) = out["forever"].reasons
-    assert why.startswith("hang (killed after 8 s, ") and why.endswith(" s of CPU)"), why
+    m = re.fullmatch(r"hang \(killed after (\d+) s, ([\d.]+) s of CPU\)", why)
+    assert m is not None, why
+    killed_after, cpu = int(m[1]), float(m[2])
+    assert killed_after == 8 or (killed_after == 4 and cpu >= 1.0), why
     assert out["forever"].rc is None
     assert out["base"].reasons == [] and out["base"].rc == 0, out["base"]
-    assert 12 <= time.monotonic() - t0 < 90
+    assert killed_after + (4 if killed_after == 8 else 0) <= time.monotonic() - t0 < 90
 
 
 def test_fresh_interpreters_give_the_same_verdicts(tmp_path):
