@@ -195,9 +195,10 @@ class DirectLink(Link):
             self.tap.close()
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def playground(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Playground]:
-    """One headless playground (no medulla) for the direct links of this module."""
+    """A headless playground (no medulla) of the test's own: one that a previous client left
+    hung or crashed (its Dashel glue can, on a loaded machine) takes no other test with it."""
     made = Playground(tmp_path_factory.mktemp("playground"))
     try:
         yield made

@@ -61,8 +61,10 @@ def one_error_line(err: str, command: str) -> str:
     return errors[0]
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def playground(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Playground]:
+    """A playground of the test's own: one that a previous client left hung or crashed (its
+    Dashel glue can, on a loaded machine) takes no other test with it."""
     made = Playground(tmp_path_factory.mktemp("playground"))
     try:
         yield made
