@@ -26,6 +26,7 @@ Figures are whole-machine wall times: noisy, for sizing, not for thresholds.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import selectors
 import signal
@@ -35,7 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from bench.machine import deb_version, describe, load
@@ -82,32 +83,39 @@ def line(label: str, ms: list[float]) -> str:
             f"({len(ms)} calls, {fast:4.0%} under 5 ms)")
 
 
-def stop_trial(stack: AsebaStack) -> tuple[float, float]:
-    """SIGKILL a driving controller; (ms from the kill, ms from its last command) to the stop."""
+@contextlib.contextmanager
+def killed_driver(url: str, env: dict[str, str]) -> Iterator[tuple[float, Callable[[], float]]]:
+    """A controller driving through ``url``, SIGKILLed a second after it started driving:
+    yields the monotonic time of the kill and a function that reads its last command's time."""
     child = subprocess.Popen(
-        [sys.executable, "-c", CHILD, stack.url(watchdog_ms=WATCHDOG_MS), str(CHILD_PERIOD_S)],
-        stdout=subprocess.PIPE, env={**stack.env, "PYTHONPATH": str(REPO)}, text=True,
+        [sys.executable, "-c", CHILD, url, str(CHILD_PERIOD_S)],
+        stdout=subprocess.PIPE, env={**env, "PYTHONPATH": str(REPO)}, text=True,
     )
     try:
         with selectors.DefaultSelector() as sel:
             sel.register(child.stdout, selectors.EVENT_READ)
             if not sel.select(15):
                 raise TimeoutError("the controller process never started driving")
-            time.sleep(1.0)
-            child.send_signal(signal.SIGKILL)
-            killed = time.monotonic()
-            child.wait(5)
-        last_command = float(child.stdout.read().split()[-1])
-        while stack.peer.get("motor.left.target") != [0]:
-            if time.monotonic() - killed > 5:
-                raise TimeoutError("the robot never stopped")
-        stopped = time.monotonic()
-        return (stopped - killed) * 1000, (stopped - last_command) * 1000
+        time.sleep(1.0)
+        child.send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        child.wait(5)
+        yield killed, lambda: float(child.stdout.read().split()[-1])
     finally:
         child.kill()
         child.wait(5)
         child.stdout.close()
 
+
+def stop_trial(stack: AsebaStack) -> tuple[float, float]:
+    """SIGKILL a driving controller; (ms from the kill, ms from its last command) to the stop."""
+    with killed_driver(stack.url(watchdog_ms=WATCHDOG_MS), stack.env) as (killed, last):
+        last_command = last()
+        while stack.peer.get("motor.left.target") != [0]:
+            if time.monotonic() - killed > 5:
+                raise TimeoutError("the robot never stopped")
+        stopped = time.monotonic()
+        return (stopped - killed) * 1000, (stopped - last_command) * 1000
 
 
 def measure(url: str, writes: int, reads: int) -> tuple[list[float], list[float]]:
@@ -150,27 +158,11 @@ def direct_links(root: Path, writes: int, reads: int, trials: int) -> None:
 def direct_stop_trial(tap: Tap) -> float:
     """SIGKILL a driving controller on the pty; ms from the kill to the targets at zero, as
     the tap reads them."""
-    child = subprocess.Popen(
-        [sys.executable, "-c", CHILD, tap.url(watchdog_ms=WATCHDOG_MS), str(CHILD_PERIOD_S)],
-        stdout=subprocess.PIPE, env={**os.environ, "PYTHONPATH": str(REPO)}, text=True,
-    )
-    try:
-        with selectors.DefaultSelector() as sel:
-            sel.register(child.stdout, selectors.EVENT_READ)
-            if not sel.select(15):
-                raise TimeoutError("the controller process never started driving")
-        time.sleep(1.0)
-        child.send_signal(signal.SIGKILL)
-        killed = time.monotonic()
-        child.wait(5)
+    with killed_driver(tap.url(watchdog_ms=WATCHDOG_MS), dict(os.environ)) as (killed, _):
         while tap.motors() != (0.0, 0.0):
             if time.monotonic() - killed > 5:
                 raise TimeoutError("the robot never stopped")
         return (time.monotonic() - killed) * 1000
-    finally:
-        child.kill()
-        child.wait(5)
-        child.stdout.close()
 
 
 def instant_responder(n: int) -> None:
